@@ -1,0 +1,1 @@
+//! hiera (work in progress).

@@ -1,0 +1,1 @@
+//! sam2-memory (work in progress).

@@ -1,0 +1,1 @@
+//! samosa-datasets (work in progress).

@@ -1,0 +1,1 @@
+//! samosa-eval (work in progress).

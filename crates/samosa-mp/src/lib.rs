@@ -1,0 +1,1 @@
+//! samosa-mp (work in progress).
