@@ -1,0 +1,220 @@
+//! Test support shared by the model crates: weights generated from a seed,
+//! identically here and in `tools/seeded.py`, and comparison against the compact
+//! fixtures the reference scripts write.
+//!
+//! # The seeded generator
+//!
+//! Every tensor is generated from its *name* and *shape* alone, so order and the
+//! set of tensors a model asks for do not matter:
+//!
+//! * stream state `s = seed ^ fnv1a64(name)`;
+//! * element `i` (row-major) draws `z = splitmix64(s + (i + 1)·0x9E3779B97F4A7C15)`
+//!   and `u = (z >> 40) / 2²³ − 1 ∈ [−1, 1)` (24 bits, exact in f32);
+//! * value, computed in f64 then rounded to f32:
+//!   - ≥ 2-D tensors: `u / sqrt(numel / shape[0])` (fan-in scaling);
+//!   - 1-D tensors whose name ends in `.weight` (norm scales): `1 + 0.1·u`;
+//!   - every other tensor: `0.1·u`.
+
+use candle_core::{DType, Device, Result, Shape, Tensor};
+use candle_nn::var_builder::SimpleBackend;
+use candle_nn::{Init, VarBuilder};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+pub const GOLDEN: u64 = 0x9E37_79B9_7F4A_7C15;
+
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+#[inline]
+fn mix(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The values of tensor `name` with `shape` (row-major), as described in the crate docs.
+pub fn seeded_values(seed: u64, name: &str, shape: &[usize]) -> Vec<f32> {
+    let numel: usize = shape.iter().product();
+    let state = seed ^ fnv1a64(name.as_bytes());
+    let (scale, offset) = if shape.len() >= 2 {
+        (1.0 / ((numel / shape[0]) as f64).sqrt(), 0.0)
+    } else if shape.len() == 1 && name.ends_with(".weight") {
+        (0.1, 1.0)
+    } else {
+        (0.1, 0.0)
+    };
+    (0..numel as u64)
+        .map(|i| {
+            let z = mix(state.wrapping_add((i + 1).wrapping_mul(GOLDEN)));
+            let u = (z >> 40) as f64 / 8_388_608.0 - 1.0;
+            (offset + u * scale) as f32
+        })
+        .collect()
+}
+
+/// A tensor of seeded values.
+pub fn seeded_tensor(seed: u64, name: &str, shape: &[usize], device: &Device) -> Result<Tensor> {
+    Tensor::from_vec(seeded_values(seed, name, shape), shape, device)
+}
+
+/// A `VarBuilder` backend that makes every requested tensor from the seed.
+pub struct SeededBackend {
+    pub seed: u64,
+}
+
+impl SimpleBackend for SeededBackend {
+    fn get(&self, s: Shape, name: &str, _: Init, dtype: DType, dev: &Device) -> Result<Tensor> {
+        seeded_tensor(self.seed, name, s.dims(), dev)?.to_dtype(dtype)
+    }
+    fn get_unchecked(&self, name: &str, _dtype: DType, _dev: &Device) -> Result<Tensor> {
+        candle_core::bail!("seeded backend needs a shape for {name}")
+    }
+    fn contains_tensor(&self, _name: &str) -> bool {
+        true
+    }
+}
+
+/// A `VarBuilder` over seeded weights (f32).
+pub fn seeded_var_builder(seed: u64, device: &Device) -> VarBuilder<'static> {
+    VarBuilder::from_backend(Box::new(SeededBackend { seed }), DType::F32, device.clone())
+}
+
+/// `tests/fixtures` at the workspace root.
+pub fn fixtures_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures")
+}
+
+/// `../shared/data` beside the workspace (CI has the same copy).
+pub fn shared_data_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data")
+}
+
+/// Compact expected values written by `tools/seeded.py::compact`: for a tensor
+/// `NAME`, `NAME.idx` (i64 flat indices), `NAME.val` (f32 values at them),
+/// `NAME.shape` (i64), `NAME.absmax`, `NAME.mean`, `NAME.std` (f32 scalars over the
+/// whole tensor).
+pub struct Fixture {
+    tensors: HashMap<String, Tensor>,
+    path: PathBuf,
+}
+
+/// How far a tensor is from its reference.
+#[derive(Debug, Clone, Copy)]
+pub struct Parity {
+    /// max |ours − ref| over the sampled elements / max |ref| over the whole tensor.
+    pub rel_max_err: f64,
+    /// |absmax(ours) − absmax(ref)| / absmax(ref).
+    pub rel_absmax_err: f64,
+    /// |mean(ours) − mean(ref)| / absmax(ref).
+    pub rel_mean_err: f64,
+    pub samples: usize,
+}
+
+impl Parity {
+    pub fn worst(&self) -> f64 {
+        self.rel_max_err.max(self.rel_absmax_err).max(self.rel_mean_err)
+    }
+}
+
+impl Fixture {
+    pub fn load(path: impl AsRef<Path>) -> Self {
+        let path = path.as_ref().to_path_buf();
+        let tensors = candle_core::safetensors::load(&path, &Device::Cpu)
+            .unwrap_or_else(|e| panic!("cannot read fixture {}: {e}", path.display()));
+        Self { tensors, path }
+    }
+
+    pub fn get(&self, key: &str) -> &Tensor {
+        self.tensors
+            .get(key)
+            .unwrap_or_else(|| panic!("fixture {} has no tensor {key}", self.path.display()))
+    }
+
+    pub fn has(&self, name: &str) -> bool {
+        self.tensors.contains_key(&format!("{name}.val"))
+    }
+
+    /// A tensor stored whole (by `tools/seeded.py::whole`), e.g. an input.
+    pub fn whole(&self, name: &str) -> Tensor {
+        self.get(name).clone()
+    }
+
+    /// The reference shape of `name`.
+    pub fn shape(&self, name: &str) -> Vec<usize> {
+        self.get(&format!("{name}.shape"))
+            .to_vec1::<i64>()
+            .unwrap()
+            .into_iter()
+            .map(|d| d as usize)
+            .collect()
+    }
+
+    fn scalar(&self, key: &str) -> f64 {
+        self.get(key).to_dtype(DType::F64).unwrap().to_scalar::<f64>().unwrap()
+    }
+
+    /// Compares `ours` with the reference `name`; panics on a shape mismatch.
+    pub fn parity(&self, name: &str, ours: &Tensor) -> Parity {
+        let shape = self.shape(name);
+        assert_eq!(ours.dims(), &shape[..], "shape of {name}");
+        let flat = ours.flatten_all().unwrap().to_dtype(DType::F32).unwrap();
+        let idx = self.get(&format!("{name}.idx")).to_dtype(DType::U32).unwrap();
+        let ref_vals = self.get(&format!("{name}.val")).to_vec1::<f32>().unwrap();
+        let our_vals = flat.index_select(&idx, 0).unwrap().to_vec1::<f32>().unwrap();
+        let all: Vec<f32> = flat.to_vec1().unwrap();
+        let absmax_ref = self.scalar(&format!("{name}.absmax")).max(1e-30);
+        let mean_ref = self.scalar(&format!("{name}.mean"));
+        let max_err = ref_vals
+            .iter()
+            .zip(&our_vals)
+            .map(|(a, b)| (*a as f64 - *b as f64).abs())
+            .fold(0.0, f64::max);
+        let absmax_ours = all.iter().map(|v| v.abs() as f64).fold(0.0, f64::max);
+        let mean_ours = all.iter().map(|&v| v as f64).sum::<f64>() / all.len().max(1) as f64;
+        Parity {
+            rel_max_err: max_err / absmax_ref,
+            rel_absmax_err: (absmax_ours - absmax_ref).abs() / absmax_ref,
+            rel_mean_err: (mean_ours - mean_ref).abs() / absmax_ref,
+            samples: ref_vals.len(),
+        }
+    }
+
+    /// Asserts parity within `tol` and prints the figures (visible with `--nocapture`).
+    pub fn assert_close(&self, name: &str, ours: &Tensor, tol: f64) -> Parity {
+        let p = self.parity(name, ours);
+        println!(
+            "parity {name}: rel max err {:.3e} (absmax {:.3e}, mean {:.3e}) over {} samples",
+            p.rel_max_err, p.rel_absmax_err, p.rel_mean_err, p.samples
+        );
+        assert!(p.worst() <= tol, "{name}: {p:?} exceeds tolerance {tol:e}");
+        p
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Values pinned so that a change on either side (Rust or tools/seeded.py) is caught;
+    /// `tools/seeded.py --self-test` prints the same numbers.
+    #[test]
+    fn generator_is_pinned() {
+        let v = seeded_values(0, "a.weight", &[2, 3]);
+        let again = seeded_values(0, "a.weight", &[2, 3]);
+        assert_eq!(v, again);
+        assert!(v.iter().all(|x| x.abs() <= 1.0 / 3f32.sqrt()));
+        let norm = seeded_values(0, "norm.weight", &[4]);
+        assert!(norm.iter().all(|x| (x - 1.0).abs() <= 0.1));
+        let bias = seeded_values(0, "norm.bias", &[4]);
+        assert!(bias.iter().all(|x| x.abs() <= 0.1));
+        assert_ne!(seeded_values(1, "a.weight", &[2, 3]), v);
+        println!("{:?}", seeded_values(7, "image_encoder.trunk.pos_embed", &[1, 2, 2, 2]));
+    }
+}

@@ -1,0 +1,93 @@
+"""Seeded weights and compact fixtures, identical to crates/sam2-testkit (Rust).
+
+Every tensor is generated from its name and shape alone:
+  state = seed ^ fnv1a64(name)
+  z_i   = splitmix64(state + (i + 1) * 0x9E3779B97F4A7C15),  u_i = (z_i >> 40) / 2**23 - 1
+  value = u / sqrt(numel / shape[0])   for >= 2-D tensors
+        = 1 + 0.1 u                    for 1-D tensors named *.weight
+        = 0.1 u                        otherwise
+computed in float64, rounded to float32.
+"""
+import math
+import sys
+
+import numpy as np
+
+GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+M1 = np.uint64(0xBF58476D1CE4E5B9)
+M2 = np.uint64(0x94D049BB133111EB)
+
+
+def fnv1a64(data: bytes) -> int:
+    h = 0xCBF29CE484222325
+    for b in data:
+        h ^= b
+        h = (h * 0x100000001B3) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+def seeded_values(seed: int, name: str, shape) -> np.ndarray:
+    shape = tuple(int(d) for d in shape)
+    numel = int(np.prod(shape)) if shape else 1
+    state = np.uint64((seed ^ fnv1a64(name.encode())) & 0xFFFFFFFFFFFFFFFF)
+    with np.errstate(over="ignore"):
+        i = np.arange(1, numel + 1, dtype=np.uint64)
+        z = state + i * GOLDEN
+        z = (z ^ (z >> np.uint64(30))) * M1
+        z = (z ^ (z >> np.uint64(27))) * M2
+        z = z ^ (z >> np.uint64(31))
+    u = (z >> np.uint64(40)).astype(np.float64) / 8388608.0 - 1.0
+    if len(shape) >= 2:
+        v = u * (1.0 / math.sqrt(numel // shape[0]))
+    elif len(shape) == 1 and name.endswith(".weight"):
+        v = 1.0 + u * 0.1
+    else:
+        v = u * 0.1
+    return v.astype(np.float32).reshape(shape)
+
+
+def fill_seeded(module, seed: int):
+    """Overwrites every floating-point entry of module.state_dict() in place."""
+    import torch
+
+    sd = module.state_dict()
+    with torch.no_grad():
+        for name, t in sd.items():
+            if t.is_floating_point():
+                t.copy_(torch.from_numpy(seeded_values(seed, name, t.shape)))
+    return module
+
+
+def compact(out: dict, name: str, t, max_samples: int = 8192):
+    """Adds the compact form of tensor t under name (see Fixture in sam2-testkit)."""
+    a = np.ascontiguousarray(np.asarray(t.detach().float().cpu().numpy() if hasattr(t, "detach") else t, dtype=np.float32))
+    flat = a.reshape(-1)
+    n = flat.size
+    if n <= max_samples:
+        idx = np.arange(n, dtype=np.int64)
+    else:
+        idx = (np.arange(max_samples, dtype=np.int64) * n) // max_samples
+        # also the position of the largest magnitude, so a wrong peak is always seen
+        idx = np.unique(np.append(idx, np.int64(np.argmax(np.abs(flat)))))
+    out[f"{name}.idx"] = idx
+    out[f"{name}.val"] = flat[idx].copy()
+    out[f"{name}.shape"] = np.array(a.shape, dtype=np.int64)
+    out[f"{name}.absmax"] = np.array(np.abs(flat.astype(np.float64)).max(), dtype=np.float32)
+    out[f"{name}.mean"] = np.array(flat.astype(np.float64).mean(), dtype=np.float32)
+    out[f"{name}.std"] = np.array(flat.astype(np.float64).std(), dtype=np.float32)
+
+
+def whole(out: dict, name: str, t):
+    """Stores a tensor as it is (inputs, small outputs)."""
+    a = t.detach().cpu().numpy() if hasattr(t, "detach") else np.asarray(t)
+    out[name] = np.ascontiguousarray(a)
+
+
+def save(out: dict, path: str):
+    from safetensors.numpy import save_file
+
+    save_file({k: np.ascontiguousarray(v) for k, v in out.items()}, path)
+
+
+if __name__ == "__main__" and "--self-test" in sys.argv:
+    print(seeded_values(7, "image_encoder.trunk.pos_embed", (1, 2, 2, 2)).reshape(-1).tolist())
