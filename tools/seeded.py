@@ -91,3 +91,32 @@ def save(out: dict, path: str):
 
 if __name__ == "__main__" and "--self-test" in sys.argv:
     print(seeded_values(7, "image_encoder.trunk.pos_embed", (1, 2, 2, 2)).reshape(-1).tolist())
+
+
+IMG_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
+IMG_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
+
+
+def parity_input(rgb_u8: np.ndarray, size: int = 1024):
+    """Model input that both sides build bit-identically from the same decoded pixels:
+    nearest resize by integer index (src = dst * in // size), then (v / 255 - mean) / std in float32.
+    rgb_u8: [H, W, 3] uint8. Returns a torch tensor [1, 3, size, size]."""
+    import torch
+
+    h, w, _ = rgb_u8.shape
+    ys = (np.arange(size) * h) // size
+    xs = (np.arange(size) * w) // size
+    img = torch.from_numpy(np.ascontiguousarray(rgb_u8[ys][:, xs])).permute(2, 0, 1).float()
+    img = img / 255.0
+    img = (img - torch.from_numpy(IMG_MEAN)[:, None, None]) / torch.from_numpy(IMG_STD)[:, None, None]
+    return img[None]
+
+
+def crossing_frame_u8() -> np.ndarray:
+    """Frame 1 of the shared OTB Crossing clip, as the committed fixture holds it
+    (tests/fixtures/crossing_0001_rgb.safetensors, key "rgb", [240, 360, 3] uint8)."""
+    from safetensors.numpy import load_file
+    import os
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    return load_file(os.path.join(here, "../tests/fixtures/crossing_0001_rgb.safetensors"))["rgb"]

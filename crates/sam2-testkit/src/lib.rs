@@ -198,6 +198,36 @@ impl Fixture {
     }
 }
 
+const IMG_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+const IMG_STD: [f32; 3] = [0.229, 0.224, 0.225];
+
+/// The model input that `tools/seeded.py::parity_input` builds, bit for bit: nearest
+/// resize by integer index (`src = dst * in / size`), then `(v / 255 − mean) / std` in f32.
+/// `rgb`: `[H, W, 3]` u8 pixels. Returns `[1, 3, size, size]`.
+pub fn parity_input(rgb: &Tensor, size: usize) -> Result<Tensor> {
+    let (h, w, c) = rgb.dims3()?;
+    assert_eq!(c, 3);
+    let px = rgb.flatten_all()?.to_vec1::<u8>()?;
+    let mut out = vec![0f32; 3 * size * size];
+    for ch in 0..3 {
+        for y in 0..size {
+            let sy = y * h / size;
+            for x in 0..size {
+                let sx = x * w / size;
+                let v = px[(sy * w + sx) * 3 + ch] as f32 / 255.0;
+                out[(ch * size + y) * size + x] = (v - IMG_MEAN[ch]) / IMG_STD[ch];
+            }
+        }
+    }
+    Tensor::from_vec(out, (1, 3, size, size), rgb.device())
+}
+
+/// Frame 1 of the shared OTB Crossing clip as decoded pixels `[240, 360, 3]` u8
+/// (`tests/fixtures/crossing_0001_rgb.safetensors`), so both sides start from the same bytes.
+pub fn crossing_frame_u8() -> Tensor {
+    Fixture::load(fixtures_dir().join("crossing_0001_rgb.safetensors")).whole("rgb")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
