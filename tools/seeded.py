@@ -46,6 +46,15 @@ def seeded_values(seed: int, name: str, shape) -> np.ndarray:
     return v.astype(np.float32).reshape(shape)
 
 
+def seeded_input(seed: int, name: str, shape):
+    """A unit-range model input: seeded_values * sqrt(numel / shape[0]) in float32 (torch tensor)."""
+    import torch
+
+    shape = tuple(int(d) for d in shape)
+    k = np.float32(math.sqrt(int(np.prod(shape)) // shape[0]))
+    return torch.from_numpy(seeded_values(seed, name, shape) * k)
+
+
 def fill_seeded(module, seed: int):
     """Overwrites every floating-point entry of module.state_dict() in place."""
     import torch

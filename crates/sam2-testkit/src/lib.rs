@@ -64,6 +64,18 @@ pub fn seeded_tensor(seed: u64, name: &str, shape: &[usize], device: &Device) ->
     Tensor::from_vec(seeded_values(seed, name, shape), shape, device)
 }
 
+/// A seeded model *input* of unit range: `seeded_values · sqrt(numel / shape[0])` in f32
+/// (`tools/seeded.py::seeded_input`), so both sides can make large inputs without fixtures.
+pub fn seeded_input(seed: u64, name: &str, shape: &[usize], device: &Device) -> Result<Tensor> {
+    let numel: usize = shape.iter().product();
+    let k = ((numel / shape[0].max(1)) as f64).sqrt() as f32;
+    let v: Vec<f32> = seeded_values(seed, name, shape)
+        .into_iter()
+        .map(|x| x * k)
+        .collect();
+    Tensor::from_vec(v, shape, device)
+}
+
 /// A `VarBuilder` backend that makes every requested tensor from the seed.
 pub struct SeededBackend {
     pub seed: u64,
@@ -119,7 +131,9 @@ pub struct Parity {
 
 impl Parity {
     pub fn worst(&self) -> f64 {
-        self.rel_max_err.max(self.rel_absmax_err).max(self.rel_mean_err)
+        self.rel_max_err
+            .max(self.rel_absmax_err)
+            .max(self.rel_mean_err)
     }
 }
 
@@ -157,7 +171,14 @@ impl Fixture {
     }
 
     fn scalar(&self, key: &str) -> f64 {
-        self.get(key).to_dtype(DType::F64).unwrap().to_scalar::<f64>().unwrap()
+        // numpy 0-d arrays come back from safetensors as shape [1]
+        self.get(key)
+            .to_dtype(DType::F64)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f64>()
+            .unwrap()[0]
     }
 
     /// Compares `ours` with the reference `name`; panics on a shape mismatch.
@@ -165,9 +186,16 @@ impl Fixture {
         let shape = self.shape(name);
         assert_eq!(ours.dims(), &shape[..], "shape of {name}");
         let flat = ours.flatten_all().unwrap().to_dtype(DType::F32).unwrap();
-        let idx = self.get(&format!("{name}.idx")).to_dtype(DType::U32).unwrap();
+        let idx = self
+            .get(&format!("{name}.idx"))
+            .to_dtype(DType::U32)
+            .unwrap();
         let ref_vals = self.get(&format!("{name}.val")).to_vec1::<f32>().unwrap();
-        let our_vals = flat.index_select(&idx, 0).unwrap().to_vec1::<f32>().unwrap();
+        let our_vals = flat
+            .index_select(&idx, 0)
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
         let all: Vec<f32> = flat.to_vec1().unwrap();
         let absmax_ref = self.scalar(&format!("{name}.absmax")).max(1e-30);
         let mean_ref = self.scalar(&format!("{name}.mean"));
@@ -245,6 +273,9 @@ mod tests {
         let bias = seeded_values(0, "norm.bias", &[4]);
         assert!(bias.iter().all(|x| x.abs() <= 0.1));
         assert_ne!(seeded_values(1, "a.weight", &[2, 3]), v);
-        println!("{:?}", seeded_values(7, "image_encoder.trunk.pos_embed", &[1, 2, 2, 2]));
+        println!(
+            "{:?}",
+            seeded_values(7, "image_encoder.trunk.pos_embed", &[1, 2, 2, 2])
+        );
     }
 }
