@@ -1,1 +1,156 @@
-//! samosa-datasets (work in progress).
+//! Readers for single-object tracking benchmarks, each for the layout users
+//! actually download, yielding [`Sequence`]s: ground-truth boxes, visibility
+//! flags, frame paths and attributes.
+//!
+//! | [`DatasetFormat`] | `FromStr` | layout under `root` |
+//! |---|---|---|
+//! | `Lasot` | `lasot`, `lasot-ext` | `<class>/<seq>/{groundtruth.txt, full_occlusion.txt, out_of_view.txt, img/}`, or the annotation-only `<seq>.txt` + `absent/<seq>.txt` |
+//! | `LasotTest` | `lasot-test` | as `Lasot`, restricted to the names in `root/testing_set.txt` |
+//! | `AntiUav410` | `antiuav410` | `<seq>.txt` (`x,y,w,h`, `0,0,0,0` = absent) + optional `att/<seq>.txt` |
+//! | `AntiUavJson` | `antiuav-json`, `antiuav-ir` | `<seq>/IR_label.json` (`exist`, `gt_rect`), Anti-UAV300/600/410 thermal |
+//! | `AntiUavJsonRgb` | `antiuav-json-rgb`, `antiuav-rgb` | `<seq>/RGB_label.json`, Anti-UAV300 visible |
+//! | `Otb` | `otb` | `<seq>/groundtruth_rect[.k].txt` + `img/` (+ optional `cfg.json`, `attrs.txt`) |
+//! | `OtbJson` | `otb-json` | a pysot-toolkit JSON file (`root` is the file, or a folder holding one `*.json`) |
+//!
+//! Every malformed input is a [`DatasetError`] naming the file and line.
+
+mod antiuav;
+mod error;
+mod frames;
+mod lasot;
+mod otb;
+mod sequence;
+mod text;
+
+use std::fmt;
+use std::path::Path;
+use std::str::FromStr;
+
+pub use error::DatasetError;
+pub use frames::list_images;
+pub use sequence::Sequence;
+
+/// Which benchmark layout to read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum DatasetFormat {
+    Lasot,
+    LasotTest,
+    AntiUav410,
+    AntiUavJson,
+    AntiUavJsonRgb,
+    Otb,
+    OtbJson,
+}
+
+impl DatasetFormat {
+    /// Every format with its canonical name (the first `FromStr` spelling).
+    pub const ALL: [(DatasetFormat, &'static str); 7] = [
+        (DatasetFormat::Lasot, "lasot"),
+        (DatasetFormat::LasotTest, "lasot-test"),
+        (DatasetFormat::AntiUav410, "antiuav410"),
+        (DatasetFormat::AntiUavJson, "antiuav-json"),
+        (DatasetFormat::AntiUavJsonRgb, "antiuav-json-rgb"),
+        (DatasetFormat::Otb, "otb"),
+        (DatasetFormat::OtbJson, "otb-json"),
+    ];
+
+    pub fn name(self) -> &'static str {
+        Self::ALL
+            .iter()
+            .find(|(f, _)| *f == self)
+            .map(|(_, n)| *n)
+            .unwrap_or("?")
+    }
+}
+
+impl fmt::Display for DatasetFormat {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for DatasetFormat {
+    type Err = DatasetError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let key = s.trim().to_ascii_lowercase().replace('_', "-");
+        let alias = match key.as_str() {
+            "lasot-ext" | "lasotext" => Some(DatasetFormat::Lasot),
+            "antiuav-ir" | "antiuav300" | "antiuav600" => Some(DatasetFormat::AntiUavJson),
+            "antiuav-rgb" => Some(DatasetFormat::AntiUavJsonRgb),
+            "antiuav410-txt" => Some(DatasetFormat::AntiUav410),
+            _ => None,
+        };
+        alias
+            .or_else(|| Self::ALL.iter().find(|(_, n)| *n == key).map(|(f, _)| *f))
+            .ok_or_else(|| {
+                let names: Vec<&str> = Self::ALL.iter().map(|(_, n)| *n).collect();
+                DatasetError::UnknownFormat(s.to_string(), names.join(", "))
+            })
+    }
+}
+
+/// Reads every sequence of a dataset, sorted by name.
+pub fn load_dataset(format: DatasetFormat, root: &Path) -> Result<Vec<Sequence>, DatasetError> {
+    let mut seqs = match format {
+        DatasetFormat::Lasot => lasot::load(root, None)?,
+        DatasetFormat::LasotTest => {
+            let list = root.join("testing_set.txt");
+            let names = text::read_text(&list)?;
+            let names: Vec<String> = names
+                .lines()
+                .map(str::trim)
+                .filter(|l| !l.is_empty())
+                .map(String::from)
+                .collect();
+            lasot::load(root, Some((&list, &names)))?
+        }
+        DatasetFormat::AntiUav410 => antiuav::load_txt(root)?,
+        DatasetFormat::AntiUavJson => antiuav::load_json(root, antiuav::Modality::Infrared)?,
+        DatasetFormat::AntiUavJsonRgb => antiuav::load_json(root, antiuav::Modality::Visible)?,
+        DatasetFormat::Otb => otb::load_folders(root)?,
+        DatasetFormat::OtbJson => otb::load_json(root)?,
+    };
+    seqs.sort_by(|a, b| a.name.cmp(&b.name));
+    Ok(seqs)
+}
+
+/// Sub-folders of `dir`, sorted.
+pub(crate) fn sub_dirs(dir: &Path) -> Result<Vec<std::path::PathBuf>, DatasetError> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).map_err(|e| DatasetError::io(dir, e))? {
+        let p = e.map_err(|e| DatasetError::io(dir, e))?.path();
+        if p.is_dir() {
+            out.push(p);
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// Files of `dir` with extension `ext`, sorted.
+pub(crate) fn files_with_ext(
+    dir: &Path,
+    ext: &str,
+) -> Result<Vec<std::path::PathBuf>, DatasetError> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).map_err(|e| DatasetError::io(dir, e))? {
+        let p = e.map_err(|e| DatasetError::io(dir, e))?.path();
+        if p.is_file() && p.extension().is_some_and(|e| e == ext) {
+            out.push(p);
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+pub(crate) fn file_stem(p: &Path) -> String {
+    p.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+pub(crate) fn file_name(p: &Path) -> String {
+    p.file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
