@@ -11,16 +11,22 @@
 //! | `AntiUavJsonRgb` | `antiuav-json-rgb`, `antiuav-rgb` | `<seq>/RGB_label.json`, Anti-UAV300 visible |
 //! | `Otb` | `otb` | `<seq>/groundtruth_rect[.k].txt` + `img/` (+ optional `cfg.json`, `attrs.txt`) |
 //! | `OtbJson` | `otb-json` | a pysot-toolkit JSON file (`root` is the file, or a folder holding one `*.json`) |
+//! | `TrackingNet` | `trackingnet` | `<CHUNK>/anno/<seq>.txt` + `<CHUNK>/frames/<seq>/<i>.jpg` (test: first box only) |
+//! | `Got10k` | `got10k` | a split folder: `list.txt`, `<seq>/groundtruth.txt`, `absence.label`, images (test: first box only) |
+//! | `DutAntiUav` | `dut-antiuav` | `Anti-UAV-Tracking-V0/<video>/*.jpg` + `Anti-UAV-Tracking-V0GT/<video>_gt.txt` |
 //!
 //! Every malformed input is a [`DatasetError`] naming the file and line.
 
 mod antiuav;
+mod dut;
 mod error;
 mod frames;
+mod got10k;
 mod lasot;
 mod otb;
 mod sequence;
 mod text;
+mod trackingnet;
 
 use std::fmt;
 use std::path::Path;
@@ -40,11 +46,14 @@ pub enum DatasetFormat {
     AntiUavJsonRgb,
     Otb,
     OtbJson,
+    TrackingNet,
+    Got10k,
+    DutAntiUav,
 }
 
 impl DatasetFormat {
     /// Every format with its canonical name (the first `FromStr` spelling).
-    pub const ALL: [(DatasetFormat, &'static str); 7] = [
+    pub const ALL: [(DatasetFormat, &'static str); 10] = [
         (DatasetFormat::Lasot, "lasot"),
         (DatasetFormat::LasotTest, "lasot-test"),
         (DatasetFormat::AntiUav410, "antiuav410"),
@@ -52,6 +61,9 @@ impl DatasetFormat {
         (DatasetFormat::AntiUavJsonRgb, "antiuav-json-rgb"),
         (DatasetFormat::Otb, "otb"),
         (DatasetFormat::OtbJson, "otb-json"),
+        (DatasetFormat::TrackingNet, "trackingnet"),
+        (DatasetFormat::Got10k, "got10k"),
+        (DatasetFormat::DutAntiUav, "dut-antiuav"),
     ];
 
     pub fn name(self) -> &'static str {
@@ -78,6 +90,8 @@ impl FromStr for DatasetFormat {
             "antiuav-ir" | "antiuav300" | "antiuav600" => Some(DatasetFormat::AntiUavJson),
             "antiuav-rgb" => Some(DatasetFormat::AntiUavJsonRgb),
             "antiuav410-txt" => Some(DatasetFormat::AntiUav410),
+            "got-10k" => Some(DatasetFormat::Got10k),
+            "dut" | "dut-anti-uav" => Some(DatasetFormat::DutAntiUav),
             _ => None,
         };
         alias
@@ -109,6 +123,9 @@ pub fn load_dataset(format: DatasetFormat, root: &Path) -> Result<Vec<Sequence>,
         DatasetFormat::AntiUavJsonRgb => antiuav::load_json(root, antiuav::Modality::Visible)?,
         DatasetFormat::Otb => otb::load_folders(root)?,
         DatasetFormat::OtbJson => otb::load_json(root)?,
+        DatasetFormat::TrackingNet => trackingnet::load(root)?,
+        DatasetFormat::Got10k => got10k::load(root)?,
+        DatasetFormat::DutAntiUav => dut::load(root)?,
     };
     seqs.sort_by(|a, b| a.name.cmp(&b.name));
     Ok(seqs)

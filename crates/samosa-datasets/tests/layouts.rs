@@ -280,3 +280,104 @@ fn format_names() {
         "{e}"
     );
 }
+
+#[test]
+fn trackingnet_train_and_test_chunks() {
+    let t = tempfile::tempdir().unwrap();
+    write(&t.path().join("TRAIN_0/anno/a1.txt"), "1,2,3,4\n2,3,3,4\n");
+    images(
+        &t.path().join("TRAIN_0/frames/a1"),
+        ["0.jpg", "1.jpg"].map(String::from),
+    );
+    write(&t.path().join("TEST/anno/t1.txt"), "5,6,7,8\n");
+    images(
+        &t.path().join("TEST/frames/t1"),
+        (0..12).map(|i| format!("{i}.jpg")),
+    );
+    let seqs = load_dataset(DatasetFormat::TrackingNet, t.path()).unwrap();
+    assert_eq!(seqs.len(), 2);
+    let test = seqs.iter().find(|s| s.name == "t1").unwrap();
+    assert_eq!((test.len(), test.frames.len()), (1, 12));
+    assert!(!test.has_full_ground_truth());
+    // numeric frame order: 0, 1, …, 9, 10, 11
+    assert!(test.frames[2].ends_with("2.jpg") && test.frames[11].ends_with("11.jpg"));
+    assert!(seqs
+        .iter()
+        .find(|s| s.name == "a1")
+        .unwrap()
+        .has_full_ground_truth());
+    // a single chunk as root
+    assert_eq!(
+        load_dataset(DatasetFormat::TrackingNet, &t.path().join("TEST"))
+            .unwrap()
+            .len(),
+        1
+    );
+    write(
+        &t.path().join("TRAIN_0/anno/a1.txt"),
+        "1,2,3,4\n2,3,3,4\n3,4,3,4\n",
+    );
+    let e = err(DatasetFormat::TrackingNet, t.path());
+    assert!(
+        e.contains("a1.txt") && e.contains("3 frames") && e.contains("only 2"),
+        "{e}"
+    );
+}
+
+#[test]
+fn got10k_val_and_test() {
+    let t = tempfile::tempdir().unwrap();
+    let v = t.path().join("val");
+    write(&v.join("list.txt"), "GOT-10k_Val_000001\n");
+    let s = v.join("GOT-10k_Val_000001");
+    write(&s.join("groundtruth.txt"), "1,2,3,4\n1,2,3,4\n1,2,3,4\n");
+    write(&s.join("absence.label"), "0\n1\n0\n");
+    images(&s, (1..=3).map(|i| format!("{i:08}.jpg")));
+    let seqs = load_dataset(DatasetFormat::Got10k, &v).unwrap();
+    assert_eq!(seqs[0].visible, [true, false, true]);
+    assert_eq!(seqs[0].frames.len(), 3);
+    write(&s.join("absence.label"), "0\n1\n");
+    let e = err(DatasetFormat::Got10k, &v);
+    assert!(
+        e.contains("absence.label") && e.contains("2 entries"),
+        "{e}"
+    );
+    write(&s.join("absence.label"), "0\n1\n0\n");
+    write(
+        &v.join("list.txt"),
+        "GOT-10k_Val_000001\nGOT-10k_Val_000002\n",
+    );
+    let e = err(DatasetFormat::Got10k, &v);
+    assert!(e.contains("GOT-10k_Val_000002/groundtruth.txt"), "{e}");
+}
+
+#[test]
+fn dut_antiuav_nested_archives() {
+    let t = tempfile::tempdir().unwrap();
+    let gt = t
+        .path()
+        .join("Anti-UAV-Tracking-V0GT/Anti-UAV-Tracking-V0GT");
+    write(
+        &gt.join("video01_gt.txt"),
+        "10 12 20 16\n0 0 0 0\n11 12 20 16\n",
+    );
+    images(
+        &t.path()
+            .join("Anti-UAV-Tracking-V0/Anti-UAV-Tracking-V0/video01"),
+        (1..=3).map(|i| format!("{i:05}.jpg")),
+    );
+    let seqs = load_dataset(DatasetFormat::DutAntiUav, t.path()).unwrap();
+    assert_eq!(seqs[0].name, "video01");
+    assert_eq!(seqs[0].visible, [true, false, true]);
+    assert_eq!(seqs[0].frames.len(), 3);
+    // the GT folder alone
+    assert_eq!(
+        load_dataset(DatasetFormat::DutAntiUav, &gt).unwrap()[0]
+            .frames
+            .len(),
+        0
+    );
+    write(&gt.join("video01_gt.txt"), "10 12 20 16\n0 0 0\n");
+    let e = err(DatasetFormat::DutAntiUav, t.path());
+    assert!(e.contains("video01_gt.txt:2:"), "{e}");
+}

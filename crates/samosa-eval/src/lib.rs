@@ -1,1 +1,10 @@
-//! samosa-eval (work in progress).
+//! samosa-eval: scoring trackers on tracking benchmarks the way the paper's
+//! tables do — metrics under the pytracking, TrackingNet and Anti-UAV
+//! protocols, the linear/nonlinear split of the paper's "Performance in
+//! Nonlinear Scenes", result files, reports and plots.
+
+pub mod metrics;
+mod protocol;
+
+pub use metrics::{average, score_sequence, DatasetCurves, MetricError, SequenceCurves, Summary};
+pub use protocol::{Protocol, UnknownProtocol};

@@ -1,0 +1,201 @@
+//! Per-sequence curves and their aggregation over a dataset.
+//!
+//! A sequence is scored from its ground truth (`gt`, `visible`) and the
+//! tracker's boxes (`pred`, one per frame; [`BBox::ZERO`] is an *empty*
+//! prediction, "target absent", as in Anti-UAV result files). Each protocol
+//! turns them into three curves; a dataset score averages the curves over
+//! sequences (every sequence weighs the same) and reads the headline numbers
+//! off the averaged curves. All reported numbers are percentages.
+//!
+//! | protocol | success thresholds | precision thresholds | normalized precision | headline numbers |
+//! |---|---|---|---|---|
+//! | pytracking | IoU > 0, 0.05, …, 1 (21) | centre error ≤ 0, 1, …, 50 px (51) | ≤ 0, 0.01, …, 0.5 (51) | AUC = mean of the success curve, P = curve at 20 px, P_norm = curve at 0.2 |
+//! | trackingnet | IoU > 0, 0.05, …, 1 (21) | ≤ 0, 2.5, …, 50 px (21) | ≤ 0, 0.025, …, 0.5 (21) | Succ, P, P_norm = trapezoidal area under each curve, x scaled to [0, 1] |
+//! | antiuav | IoU > 0, 0.05, …, 1 (21) | ≤ 0, 1, …, 50 px (51) | — | Acc (below), P = curve at 20 px, AUC = mean of the success curve |
+//!
+//! The per-frame rules of each protocol are documented in its module:
+//! [`pytracking`], [`trackingnet`], [`antiuav`].
+
+pub mod antiuav;
+pub mod pytracking;
+pub mod trackingnet;
+
+use samosa_geometry::BBox;
+
+use crate::Protocol;
+
+/// Why a sequence cannot be scored.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MetricError {
+    #[error("frame {frame}: prediction {bbox} is not a valid box (NaN or negative size)")]
+    InvalidPrediction { frame: usize, bbox: BBox },
+    #[error("{found} predicted boxes for {expected} ground-truth frames (this protocol needs at least one per frame)")]
+    TooFewPredictions { expected: usize, found: usize },
+    #[error("the ground truth is empty")]
+    EmptyGroundTruth,
+    #[error("{visible} visibility flags for {boxes} ground-truth boxes")]
+    VisibilityLength { boxes: usize, visible: usize },
+}
+
+/// Curves of one sequence (fractions in [0, 1], one entry per threshold).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SequenceCurves {
+    pub success: Vec<f64>,
+    pub precision: Vec<f64>,
+    /// Not defined by the Anti-UAV protocol.
+    pub norm_precision: Option<Vec<f64>>,
+    /// Anti-UAV average overlap accuracy of this sequence, in [0, 1].
+    pub acc: Option<f64>,
+    /// Anti-UAV challenge state accuracy with the penalty term, in [0, 1].
+    pub state_accuracy: Option<f64>,
+}
+
+/// Headline numbers, in percent.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct Summary {
+    /// AUC of the success curve (TrackingNet: "Succ").
+    pub auc: f64,
+    pub precision: f64,
+    pub norm_precision: Option<f64>,
+    pub acc: Option<f64>,
+    pub state_accuracy: Option<f64>,
+}
+
+/// Scores one sequence under `protocol`. `lasot_rules`: the sequence comes
+/// from LaSOT / LaSOT_ext (pytracking then uses the absence flags, see
+/// [`pytracking`]); ignored by the other protocols.
+pub fn score_sequence(
+    protocol: Protocol,
+    gt: &[BBox],
+    visible: &[bool],
+    pred: &[BBox],
+    lasot_rules: bool,
+) -> Result<SequenceCurves, MetricError> {
+    if gt.is_empty() {
+        return Err(MetricError::EmptyGroundTruth);
+    }
+    if gt.len() != visible.len() {
+        return Err(MetricError::VisibilityLength {
+            boxes: gt.len(),
+            visible: visible.len(),
+        });
+    }
+    match protocol {
+        Protocol::Pytracking => {
+            pytracking::sequence(gt, lasot_rules.then_some(visible), pred, lasot_rules)
+        }
+        Protocol::TrackingNet => trackingnet::sequence(gt, pred),
+        Protocol::AntiUav => antiuav::sequence(gt, visible, pred),
+    }
+}
+
+/// Threshold `i` of `n` evenly spaced from 0 to `stop`, computed as numpy's
+/// `linspace` / `arange` do (`i * step`, the last one exactly `stop`), so that
+/// ties at a threshold are decided as in the reference toolkits.
+pub(crate) fn linspace(stop: f64, n: usize) -> Vec<f64> {
+    let step = stop / (n - 1) as f64;
+    (0..n)
+        .map(|i| if i == n - 1 { stop } else { i as f64 * step })
+        .collect()
+}
+
+/// Fraction of `values` with `pass(value, threshold)`, for every threshold.
+pub(crate) fn rate_curve(
+    values: &[f64],
+    thresholds: &[f64],
+    n: usize,
+    pass: impl Fn(f64, f64) -> bool,
+) -> Vec<f64> {
+    thresholds
+        .iter()
+        .map(|&t| values.iter().filter(|&&v| pass(v, t)).count() as f64 / n as f64)
+        .collect()
+}
+
+fn mean_curve<'a>(curves: impl Iterator<Item = &'a Vec<f64>>) -> Vec<f64> {
+    let mut sum: Vec<f64> = Vec::new();
+    let mut n = 0usize;
+    for c in curves {
+        if sum.is_empty() {
+            sum = vec![0.0; c.len()];
+        }
+        sum.iter_mut().zip(c).for_each(|(s, v)| *s += v);
+        n += 1;
+    }
+    sum.iter().map(|s| s / n as f64).collect()
+}
+
+/// The mean curves of several sequences.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct DatasetCurves {
+    pub success: Vec<f64>,
+    pub precision: Vec<f64>,
+    pub norm_precision: Option<Vec<f64>>,
+    pub acc: Option<f64>,
+    pub state_accuracy: Option<f64>,
+}
+
+/// Averages sequence curves (each sequence weighs the same); `None` for no sequences.
+pub fn average<'a>(
+    seqs: impl IntoIterator<Item = &'a SequenceCurves> + Clone,
+) -> Option<DatasetCurves> {
+    let list: Vec<&SequenceCurves> = seqs.into_iter().collect();
+    if list.is_empty() {
+        return None;
+    }
+    let mean_opt = |f: &dyn Fn(&SequenceCurves) -> Option<f64>| -> Option<f64> {
+        let v: Vec<f64> = list.iter().filter_map(|s| f(s)).collect();
+        (v.len() == list.len()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    };
+    let norm = if list.iter().all(|s| s.norm_precision.is_some()) {
+        Some(mean_curve(
+            list.iter().filter_map(|s| s.norm_precision.as_ref()),
+        ))
+    } else {
+        None
+    };
+    Some(DatasetCurves {
+        success: mean_curve(list.iter().map(|s| &s.success)),
+        precision: mean_curve(list.iter().map(|s| &s.precision)),
+        norm_precision: norm,
+        acc: mean_opt(&|s| s.acc),
+        state_accuracy: mean_opt(&|s| s.state_accuracy),
+    })
+}
+
+impl DatasetCurves {
+    /// Headline numbers in percent, read off the mean curves as `protocol` does.
+    pub fn summary(&self, protocol: Protocol) -> Summary {
+        let pct = |v: f64| v * 100.0;
+        match protocol {
+            Protocol::Pytracking | Protocol::AntiUav => Summary {
+                auc: pct(self.success.iter().sum::<f64>() / self.success.len() as f64),
+                precision: pct(self.precision[20]),
+                norm_precision: self.norm_precision.as_ref().map(|c| pct(c[20])),
+                acc: self.acc.map(pct),
+                state_accuracy: self.state_accuracy.map(pct),
+            },
+            Protocol::TrackingNet => {
+                let x = linspace(1.0, self.success.len());
+                Summary {
+                    auc: pct(trackingnet::trapz(&self.success, &x)),
+                    precision: pct(trackingnet::trapz(&self.precision, &x)),
+                    norm_precision: self
+                        .norm_precision
+                        .as_ref()
+                        .map(|c| pct(trackingnet::trapz(c, &x))),
+                    acc: None,
+                    state_accuracy: None,
+                }
+            }
+        }
+    }
+}
+
+impl SequenceCurves {
+    pub fn summary(&self, protocol: Protocol) -> Summary {
+        average(std::iter::once(self))
+            .map(|d| d.summary(protocol))
+            .unwrap_or_default()
+    }
+}
