@@ -4,7 +4,9 @@
 //! Nonlinear Scenes", result files, reports and plots.
 
 pub mod metrics;
+pub mod nonlinear;
 mod protocol;
 
 pub use metrics::{average, score_sequence, DatasetCurves, MetricError, SequenceCurves, Summary};
+pub use nonlinear::{is_nonlinear_video, nonlinear_frame_share, NonlinearThresholds, Split};
 pub use protocol::{Protocol, UnknownProtocol};
