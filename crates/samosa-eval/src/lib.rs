@@ -6,6 +6,8 @@
 pub mod metrics;
 pub mod nonlinear;
 mod protocol;
+pub mod results;
+pub mod submission;
 
 pub use metrics::{average, score_sequence, DatasetCurves, MetricError, SequenceCurves, Summary};
 pub use nonlinear::{is_nonlinear_video, nonlinear_frame_share, NonlinearThresholds, Split};

@@ -1,0 +1,276 @@
+//! Result files: reading any tracker's raw results, writing ours, and the
+//! bookkeeping that lets `samosa eval run` resume and split work.
+//!
+//! Layouts read, tried in this order for a sequence `NAME` in a result folder:
+//! - `NAME.txt` — pytracking / pysot / Anti-UAV410 toolkit: one `x,y,w,h` per
+//!   line (comma, tab or space separated);
+//! - `NAME.json` — Anti-UAV: `{"res": [[x, y, w, h] | [] | [0], …]}` (an
+//!   empty entry is "target absent");
+//! - `NAME/NAME_001.txt` — GOT-10k toolkit (first repetition).
+//!
+//! An empty prediction is [`BBox::ZERO`].
+//!
+//! Writing is atomic (a temporary file renamed into place), so a file that
+//! exists is complete unless it has the wrong number of boxes: a killed run
+//! leaves no half-written result. [`pending`] lists the sequences that still
+//! need a result in this shard.
+
+use std::fmt;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+use samosa_datasets::{DatasetFormat, Sequence};
+use samosa_geometry::BBox;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ResultError {
+    #[error("cannot read {path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}:{line}: {message}")]
+    Parse {
+        path: PathBuf,
+        line: usize,
+        message: String,
+    },
+    #[error("{path}: {message}")]
+    Json { path: PathBuf, message: String },
+    #[error("no result for sequence {name:?} in {dir} (looked for {tried})")]
+    Missing {
+        dir: PathBuf,
+        name: String,
+        tried: String,
+    },
+    #[error("bad shard {0:?}: expected i/n with 0 <= i < n (0-based, as SLURM_ARRAY_TASK_ID and JOB_COMPLETION_INDEX)")]
+    BadShard(String),
+    #[error("cannot write {path}: {source}")]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// How one sequence's result is stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ResultFormat {
+    /// `NAME.txt`, `x,y,w,h` per line.
+    Txt,
+    /// `NAME.json`, `{"res": [...]}` with `[]` for an empty prediction.
+    AntiUavJson,
+}
+
+impl ResultFormat {
+    /// The usual result format of a dataset's toolkit.
+    pub fn for_dataset(format: DatasetFormat) -> Self {
+        match format {
+            DatasetFormat::AntiUavJson | DatasetFormat::AntiUavJsonRgb => ResultFormat::AntiUavJson,
+            _ => ResultFormat::Txt,
+        }
+    }
+
+    pub fn path(self, dir: &Path, name: &str) -> PathBuf {
+        match self {
+            ResultFormat::Txt => dir.join(format!("{name}.txt")),
+            ResultFormat::AntiUavJson => dir.join(format!("{name}.json")),
+        }
+    }
+}
+
+fn parse_txt(path: &Path, text: &str) -> Result<Vec<BBox>, ResultError> {
+    text.trim_end()
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            l.trim().parse::<BBox>().map_err(|e| ResultError::Parse {
+                path: path.to_path_buf(),
+                line: i + 1,
+                message: e.0,
+            })
+        })
+        .collect()
+}
+
+fn parse_json(path: &Path, text: &str) -> Result<Vec<BBox>, ResultError> {
+    let json_err = |message: String| ResultError::Json {
+        path: path.to_path_buf(),
+        message,
+    };
+    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| json_err(e.to_string()))?;
+    let res = v
+        .get("res")
+        .and_then(|r| r.as_array())
+        .ok_or_else(|| json_err("no \"res\" list".into()))?;
+    res.iter()
+        .enumerate()
+        .map(|(i, b)| {
+            let bad = || json_err(format!("res[{i}] is {b}, expected [x, y, w, h] or []"));
+            let nums: Vec<f64> = b
+                .as_array()
+                .ok_or_else(bad)?
+                .iter()
+                .map(|x| x.as_f64().ok_or_else(bad))
+                .collect::<Result<_, _>>()?;
+            match nums.as_slice() {
+                [] => Ok(BBox::ZERO),
+                [z] if *z == 0.0 => Ok(BBox::ZERO),
+                [x, y, w, h] => Ok(BBox::new(*x, *y, *w, *h)),
+                _ => Err(bad()),
+            }
+        })
+        .collect()
+}
+
+fn read(path: &Path) -> Result<String, ResultError> {
+    std::fs::read_to_string(path).map_err(|source| ResultError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// The candidate files for `name` in `dir`, in lookup order.
+pub fn candidate_paths(dir: &Path, name: &str) -> [PathBuf; 3] {
+    [
+        dir.join(format!("{name}.txt")),
+        dir.join(format!("{name}.json")),
+        dir.join(name).join(format!("{name}_001.txt")),
+    ]
+}
+
+/// Reads the result of sequence `name` from `dir` (see the module doc for layouts).
+pub fn read_result(dir: &Path, name: &str) -> Result<Vec<BBox>, ResultError> {
+    let paths = candidate_paths(dir, name);
+    for p in &paths {
+        if p.is_file() {
+            let text = read(p)?;
+            return if p.extension().is_some_and(|e| e == "json") {
+                parse_json(p, &text)
+            } else {
+                parse_txt(p, &text)
+            };
+        }
+    }
+    let tried: Vec<String> = paths
+        .iter()
+        .map(|p| p.strip_prefix(dir).unwrap_or(p).display().to_string())
+        .collect();
+    Err(ResultError::Missing {
+        dir: dir.to_path_buf(),
+        name: name.to_string(),
+        tried: tried.join(", "),
+    })
+}
+
+/// Serializes boxes in `format`.
+pub fn format_result(boxes: &[BBox], format: ResultFormat) -> String {
+    match format {
+        ResultFormat::Txt => boxes.iter().map(|b| format!("{b}\n")).collect(),
+        ResultFormat::AntiUavJson => {
+            let res: Vec<String> = boxes
+                .iter()
+                .map(|b| {
+                    if b.is_empty_marker() {
+                        "[]".to_string()
+                    } else {
+                        format!("[{b}]")
+                    }
+                })
+                .collect();
+            format!("{{\"res\": [{}]}}\n", res.join(", "))
+        }
+    }
+}
+
+/// Writes a result atomically (temporary file + rename); returns its path.
+pub fn write_result(
+    dir: &Path,
+    name: &str,
+    boxes: &[BBox],
+    format: ResultFormat,
+) -> Result<PathBuf, ResultError> {
+    let path = format.path(dir, name);
+    fn werr(p: &Path) -> impl FnOnce(std::io::Error) -> ResultError + '_ {
+        move |source| ResultError::Write {
+            path: p.to_path_buf(),
+            source,
+        }
+    }
+    std::fs::create_dir_all(dir).map_err(werr(dir))?;
+    let tmp = dir.join(format!(".{name}.partial"));
+    let mut f = std::fs::File::create(&tmp).map_err(werr(&tmp))?;
+    f.write_all(format_result(boxes, format).as_bytes())
+        .map_err(werr(&tmp))?;
+    f.sync_all().map_err(werr(&tmp))?;
+    std::fs::rename(&tmp, &path).map_err(werr(&path))?;
+    Ok(path)
+}
+
+/// Whether `dir` holds a readable result for `name` with exactly `frames` boxes.
+pub fn is_complete(dir: &Path, name: &str, format: ResultFormat, frames: usize) -> bool {
+    let path = format.path(dir, name);
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return false;
+    };
+    let boxes = match format {
+        ResultFormat::Txt => parse_txt(&path, &text),
+        ResultFormat::AntiUavJson => parse_json(&path, &text),
+    };
+    boxes.is_ok_and(|b| b.len() == frames)
+}
+
+/// One of `count` disjoint parts of a dataset: sequence `k` (in name order)
+/// belongs to shard `k % count`. Written `i/n`, 0-based.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl Shard {
+    pub const ALL: Shard = Shard { index: 0, count: 1 };
+
+    pub fn contains(&self, k: usize) -> bool {
+        k % self.count == self.index
+    }
+}
+
+impl fmt::Display for Shard {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
+impl FromStr for Shard {
+    type Err = ResultError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let bad = || ResultError::BadShard(s.to_string());
+        let (i, n) = s.split_once('/').ok_or_else(bad)?;
+        let (index, count): (usize, usize) = (
+            i.trim().parse().map_err(|_| bad())?,
+            n.trim().parse().map_err(|_| bad())?,
+        );
+        if count == 0 || index >= count {
+            return Err(bad());
+        }
+        Ok(Shard { index, count })
+    }
+}
+
+/// Sequences of this shard (by position in `seqs`, which readers sort by
+/// name) whose result file in `dir` is missing or incomplete.
+pub fn pending<'a>(
+    seqs: &'a [Sequence],
+    dir: &Path,
+    format: ResultFormat,
+    shard: Shard,
+) -> Vec<&'a Sequence> {
+    seqs.iter()
+        .enumerate()
+        .filter(|(k, s)| shard.contains(*k) && !is_complete(dir, &s.name, format, s.num_frames()))
+        .map(|(_, s)| s)
+        .collect()
+}

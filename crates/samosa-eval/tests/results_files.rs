@@ -1,0 +1,154 @@
+//! Result files: reading the layouts of other toolkits, atomic writing,
+//! resume (complete files are skipped) and `--shard i/n` partitions.
+
+use std::fs;
+use std::io::Read;
+
+use samosa_datasets::Sequence;
+use samosa_eval::results::{is_complete, pending, read_result, write_result, ResultFormat, Shard};
+use samosa_eval::submission::write_trackingnet_submission;
+use samosa_geometry::BBox;
+
+fn seq(name: &str, n: usize) -> Sequence {
+    Sequence {
+        name: name.into(),
+        boxes: vec![BBox::new(1.0, 2.0, 3.0, 4.0); n],
+        visible: vec![true; n],
+        ..Default::default()
+    }
+}
+
+#[test]
+fn reads_txt_json_and_got10k_layouts() {
+    let t = tempfile::tempdir().unwrap();
+    fs::write(t.path().join("a.txt"), "1,2,3,4\n5\t6\t7\t8\n").unwrap();
+    fs::write(
+        t.path().join("b.json"),
+        r#"{"res": [[1, 2, 3, 4], [], [0], [5.5, 6, 7, 8]]}"#,
+    )
+    .unwrap();
+    fs::create_dir_all(t.path().join("c")).unwrap();
+    fs::write(t.path().join("c/c_001.txt"), "9 9 9 9\n").unwrap();
+    assert_eq!(
+        read_result(t.path(), "a").unwrap(),
+        [BBox::new(1., 2., 3., 4.), BBox::new(5., 6., 7., 8.)]
+    );
+    assert_eq!(
+        read_result(t.path(), "b").unwrap(),
+        [
+            BBox::new(1., 2., 3., 4.),
+            BBox::ZERO,
+            BBox::ZERO,
+            BBox::new(5.5, 6., 7., 8.)
+        ]
+    );
+    assert_eq!(
+        read_result(t.path(), "c").unwrap(),
+        [BBox::new(9., 9., 9., 9.)]
+    );
+    let e = read_result(t.path(), "d").unwrap_err().to_string();
+    assert!(
+        e.contains("\"d\"") && e.contains("d.txt, d.json, d/d_001.txt"),
+        "{e}"
+    );
+    fs::write(t.path().join("a.txt"), "1,2,3,4\n5,6,7\n").unwrap();
+    let e = read_result(t.path(), "a").unwrap_err().to_string();
+    assert!(e.contains("a.txt:2:") && e.contains("found 3"), "{e}");
+    fs::write(t.path().join("b.json"), r#"{"res": [[1, 2, 3]]}"#).unwrap();
+    let e = read_result(t.path(), "b").unwrap_err().to_string();
+    assert!(e.contains("b.json") && e.contains("res[0]"), "{e}");
+}
+
+#[test]
+fn write_then_read_round_trips() {
+    let t = tempfile::tempdir().unwrap();
+    let boxes = [BBox::new(1.25, 2.0, 3.0, 4.5), BBox::ZERO];
+    for format in [ResultFormat::Txt, ResultFormat::AntiUavJson] {
+        let p = write_result(t.path(), "s", &boxes, format).unwrap();
+        assert!(p.exists());
+        assert_eq!(read_result(t.path(), "s").unwrap(), boxes);
+        assert!(is_complete(t.path(), "s", format, 2));
+        assert!(!is_complete(t.path(), "s", format, 3));
+        fs::remove_file(p).unwrap();
+    }
+    // no temporary file is left behind
+    assert_eq!(fs::read_dir(t.path()).unwrap().count(), 0);
+}
+
+#[test]
+fn resume_skips_complete_results_and_shards_partition() {
+    let t = tempfile::tempdir().unwrap();
+    let seqs: Vec<Sequence> = (0..7).map(|i| seq(&format!("s{i}"), 3)).collect();
+    let all = |shard| {
+        pending(&seqs, t.path(), ResultFormat::Txt, shard)
+            .iter()
+            .map(|s| s.name.clone())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(all(Shard::ALL).len(), 7);
+    // s1 complete, s2 truncated (killed mid-write by another tool), s3 unreadable
+    write_result(t.path(), "s1", &seqs[1].boxes, ResultFormat::Txt).unwrap();
+    fs::write(t.path().join("s2.txt"), "1,2,3,4\n").unwrap();
+    fs::write(t.path().join("s3.txt"), "garbage\n").unwrap();
+    let left = all(Shard::ALL);
+    assert_eq!(left, ["s0", "s2", "s3", "s4", "s5", "s6"]);
+    // shards: disjoint, cover everything, round robin
+    let shards: Vec<Vec<String>> = (0..3).map(|i| all(Shard { index: i, count: 3 })).collect();
+    assert_eq!(shards[0], ["s0", "s3", "s6"]);
+    assert_eq!(shards[1], ["s4"]);
+    assert_eq!(shards[2], ["s2", "s5"]);
+    let mut union: Vec<String> = shards.concat();
+    union.sort();
+    assert_eq!(union, left);
+    assert_eq!(
+        "2/3".parse::<Shard>().unwrap(),
+        Shard { index: 2, count: 3 }
+    );
+    for bad in ["3/3", "1", "a/2", "0/0"] {
+        assert!(
+            bad.parse::<Shard>()
+                .unwrap_err()
+                .to_string()
+                .contains("0 <= i < n"),
+            "{bad}"
+        );
+    }
+}
+
+#[test]
+fn trackingnet_submission_zip() {
+    let t = tempfile::tempdir().unwrap();
+    let res = t.path().join("res");
+    let seqs = [seq("t1", 2), seq("t2", 1)];
+    write_result(
+        &res,
+        "t1",
+        &[BBox::new(1.0, 2.0, 3.0, 4.0), BBox::new(2.5, 2.0, 3.0, 4.0)],
+        ResultFormat::Txt,
+    )
+    .unwrap();
+    write_result(
+        &res,
+        "t2",
+        &[BBox::new(7.0, 8.0, 9.0, 10.0)],
+        ResultFormat::Txt,
+    )
+    .unwrap();
+    let zip_path = t.path().join("submission.zip");
+    assert_eq!(
+        write_trackingnet_submission(&seqs, &res, &zip_path).unwrap(),
+        2
+    );
+    let mut zip = zip::ZipArchive::new(fs::File::open(&zip_path).unwrap()).unwrap();
+    let mut text = String::new();
+    zip.by_name("t1.txt")
+        .unwrap()
+        .read_to_string(&mut text)
+        .unwrap();
+    assert_eq!(text, "1,2,3,4\n2.5,2,3,4\n");
+    write_result(&res, "t2", &[], ResultFormat::Txt).unwrap();
+    let e = write_trackingnet_submission(&seqs, &res, &zip_path)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("t2: 0 boxes for 1 frames"), "{e}");
+}
