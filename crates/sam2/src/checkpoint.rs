@@ -1,0 +1,333 @@
+//! Reading SAM 2.1 checkpoints from a local path: the official PyTorch files
+//! (`torch.save({"model": state_dict})`, a zip archive) and `.safetensors`.
+//!
+//! PyTorch files are read with candle's pickle reader, which interprets only the
+//! opcodes that build containers and tensor references: nothing in the file is
+//! executed, and classes named by the file are recorded, never imported.
+
+use crate::error::{Result, Sam2Error};
+use crate::variant::Variant;
+use candle_core::{DType, Device, Tensor};
+use candle_nn::var_builder::SimpleBackend;
+use candle_nn::{Init, VarBuilder};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+/// How a checkpoint file is stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CheckpointFormat {
+    /// A PyTorch zip archive (`torch.save`, torch ≥ 1.6).
+    PyTorch,
+    Safetensors,
+}
+
+/// All tensors of a checkpoint, as f32 on the CPU, keyed by state-dict name.
+pub struct Checkpoint {
+    pub path: PathBuf,
+    pub format: CheckpointFormat,
+    pub tensors: HashMap<String, Tensor>,
+}
+
+fn unreadable(path: &Path, reason: impl Into<String>) -> Sam2Error {
+    Sam2Error::CheckpointUnreadable {
+        path: path.to_path_buf(),
+        reason: reason.into(),
+    }
+}
+
+/// Recognizes the format from the first bytes.
+fn sniff(path: &Path) -> Result<CheckpointFormat> {
+    let mut f = std::fs::File::open(path).map_err(|e| match e.kind() {
+        std::io::ErrorKind::NotFound => Sam2Error::CheckpointNotFound {
+            path: path.to_path_buf(),
+        },
+        _ => unreadable(path, format!("cannot open: {e}")),
+    })?;
+    let len = f.metadata().map(|m| m.len()).unwrap_or(0);
+    let mut head = [0u8; 9];
+    let n = f
+        .read(&mut head)
+        .map_err(|e| unreadable(path, format!("cannot read: {e}")))?;
+    if n == 0 {
+        return Err(unreadable(path, "the file is empty"));
+    }
+    if head[..n].starts_with(b"PK\x03\x04") {
+        return Ok(CheckpointFormat::PyTorch);
+    }
+    if n == 9 && head[8] == b'{' {
+        let header_len = u64::from_le_bytes(head[..8].try_into().unwrap());
+        if header_len + 8 > len {
+            return Err(unreadable(
+                path,
+                format!("truncated safetensors file: the header alone needs {} bytes, the file has {len}", header_len + 8),
+            ));
+        }
+        return Ok(CheckpointFormat::Safetensors);
+    }
+    if head[0] == 0x80 {
+        return Err(unreadable(
+            path,
+            "a legacy (pre-1.6, non-zip) PyTorch file: re-save it with a current torch.save, or convert it to .safetensors",
+        ));
+    }
+    Err(unreadable(
+        path,
+        "not a checkpoint: neither a PyTorch zip archive nor a safetensors file",
+    ))
+}
+
+impl Checkpoint {
+    /// Reads every tensor of `path` (converted to f32).
+    pub fn load(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let format = sniff(path)?;
+        let raw: Vec<(String, Tensor)> = match format {
+            CheckpointFormat::Safetensors => candle_core::safetensors::load(path, &Device::Cpu)
+                .map_err(|e| {
+                    unreadable(path, format!("invalid or truncated safetensors file: {e}"))
+                })?
+                .into_iter()
+                .collect(),
+            CheckpointFormat::PyTorch => read_pytorch(path)?,
+        };
+        if raw.is_empty() {
+            return Err(unreadable(path, "the file holds no tensors"));
+        }
+        let mut tensors = HashMap::with_capacity(raw.len());
+        for (name, t) in raw {
+            let t = match t.dtype() {
+                DType::F32 => t,
+                DType::F16 | DType::BF16 | DType::F64 => t.to_dtype(DType::F32)?,
+                other => {
+                    return Err(unreadable(
+                        path,
+                        format!("tensor {name} has dtype {other:?}, expected a float type"),
+                    ))
+                }
+            };
+            tensors.insert(name, t);
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            format,
+            tensors,
+        })
+    }
+
+    /// Which official variant the tensor shapes belong to (patch-embedding width and
+    /// number of trunk blocks).
+    pub fn detect_variant(&self) -> Result<Variant> {
+        let not_sam = |reason: String| Sam2Error::NotSam21 {
+            path: self.path.clone(),
+            reason,
+        };
+        let key = "image_encoder.trunk.patch_embed.proj.weight";
+        let Some(patch) = self.tensors.get(key) else {
+            let mut names: Vec<&String> = self.tensors.keys().collect();
+            names.sort();
+            names.truncate(3);
+            return Err(not_sam(format!(
+                "not a SAM 2.1 checkpoint: no tensor {key} (found e.g. {names:?})"
+            )));
+        };
+        let embed_dim = patch.dims()[0];
+        let blocks: BTreeSet<usize> = self
+            .tensors
+            .keys()
+            .filter_map(|k| k.strip_prefix("image_encoder.trunk.blocks."))
+            .filter_map(|rest| rest.split('.').next()?.parse().ok())
+            .collect();
+        let variant = match (embed_dim, blocks.len()) {
+            (96, 12) => Variant::Tiny,
+            (96, 16) => Variant::Small,
+            (112, 24) => Variant::BasePlus,
+            (144, 48) => Variant::Large,
+            (d, n) => {
+                return Err(not_sam(format!(
+                    "unknown SAM 2.1 image encoder: embed dim {d} with {n} trunk blocks (tiny 96/12, small 96/16, base_plus 112/24, large 144/48)"
+                )))
+            }
+        };
+        if !self.tensors.contains_key("no_obj_embed_spatial")
+            && !self.tensors.contains_key("obj_ptr_tpos_proj.weight")
+        {
+            return Err(not_sam(format!(
+                "looks like a SAM 2 (2.0) {} checkpoint; samosa needs the SAM 2.1 release (sam2.1_hiera_*.pt)",
+                variant.name()
+            )));
+        }
+        Ok(variant)
+    }
+
+    /// `detect_variant`, checked against a variant the user asked for.
+    pub fn resolve_variant(&self, requested: Option<Variant>) -> Result<Variant> {
+        let found = self.detect_variant()?;
+        match requested {
+            Some(r) if r != found => Err(Sam2Error::WrongVariant {
+                path: self.path.clone(),
+                found: found.name().into(),
+                requested: r.name().into(),
+            }),
+            _ => Ok(found),
+        }
+    }
+
+    /// Compares the file with the tensors a model asks for (`expected`, from
+    /// [`record_tensors`]): missing keys, wrong shapes, and keys nobody uses
+    /// (unless `allowed_extra(key)` says the key belongs to a part not built here).
+    pub fn check_keys(
+        &self,
+        variant: Variant,
+        expected: &BTreeMap<String, Vec<usize>>,
+        allowed_extra: impl Fn(&str) -> bool,
+    ) -> Result<()> {
+        let mut missing = Vec::new();
+        let mut wrong_shape = Vec::new();
+        for (name, shape) in expected {
+            match self.tensors.get(name) {
+                None => missing.push(format!("{name} {shape:?}")),
+                Some(t) if t.dims() != &shape[..] => {
+                    wrong_shape.push(format!("{name}: expected {shape:?}, found {:?}", t.dims()))
+                }
+                Some(_) => {}
+            }
+        }
+        let mut unexpected: Vec<String> = self
+            .tensors
+            .keys()
+            .filter(|k| !expected.contains_key(*k) && !allowed_extra(k))
+            .cloned()
+            .collect();
+        unexpected.sort();
+        if missing.is_empty() && wrong_shape.is_empty() && unexpected.is_empty() {
+            return Ok(());
+        }
+        let mut details = String::new();
+        for (label, list) in [
+            ("missing keys", &missing),
+            ("wrong shapes", &wrong_shape),
+            ("unexpected keys", &unexpected),
+        ] {
+            if !list.is_empty() {
+                details.push_str(&format!("\n  {} {label}: ", list.len()));
+                details.push_str(&list.iter().take(10).cloned().collect::<Vec<_>>().join(", "));
+                if list.len() > 10 {
+                    details.push_str(", ...");
+                }
+            }
+        }
+        Err(Sam2Error::KeyMismatch {
+            path: self.path.clone(),
+            variant: variant.name().into(),
+            details,
+        })
+    }
+
+    /// Writes all tensors to a `.safetensors` file.
+    pub fn save_safetensors(&self, out: impl AsRef<Path>) -> Result<()> {
+        candle_core::safetensors::save(&self.tensors, out.as_ref())?;
+        Ok(())
+    }
+
+    /// A `VarBuilder` over the checkpoint's tensors on `device`.
+    pub fn var_builder(&self, device: &Device) -> VarBuilder<'static> {
+        VarBuilder::from_tensors(self.tensors.clone(), DType::F32, device)
+    }
+}
+
+fn read_pytorch(path: &Path) -> Result<Vec<(String, Tensor)>> {
+    let explain = |e: candle_core::Error| {
+        let msg = e.to_string();
+        if msg.contains("Zip") || msg.contains("zip") || msg.contains("central directory") {
+            unreadable(
+                path,
+                format!("truncated or damaged PyTorch zip archive ({msg})"),
+            )
+        } else {
+            unreadable(path, format!("cannot read the PyTorch checkpoint: {msg}"))
+        }
+    };
+    // official files hold the state dict under "model"; plain state dicts are accepted too
+    let pth = match candle_core::pickle::PthTensors::new(path, Some("model")) {
+        Ok(p) => p,
+        Err(e) if e.to_string().contains("key model not found") => {
+            candle_core::pickle::PthTensors::new(path, None).map_err(explain)?
+        }
+        Err(e) => return Err(explain(e)),
+    };
+    let mut names: Vec<String> = pth.tensor_infos().keys().cloned().collect();
+    names.sort();
+    let mut out = Vec::with_capacity(names.len());
+    for name in names {
+        let t = pth
+            .get(&name)
+            .map_err(|e| unreadable(path, format!("tensor {name}: {e} (truncated file?)")))?
+            .ok_or_else(|| unreadable(path, format!("tensor {name} listed but not readable")))?;
+        out.push((name, t));
+    }
+    Ok(out)
+}
+
+/// Records the name and shape of every tensor a model constructor asks for,
+/// without allocating them (each is a broadcast zero).
+#[derive(Default)]
+pub struct TensorRecorder {
+    seen: Mutex<BTreeMap<String, Vec<usize>>>,
+}
+
+impl SimpleBackend for TensorRecorder {
+    fn get(
+        &self,
+        s: candle_core::Shape,
+        name: &str,
+        _: Init,
+        dtype: DType,
+        dev: &Device,
+    ) -> candle_core::Result<Tensor> {
+        self.seen
+            .lock()
+            .unwrap()
+            .insert(name.to_string(), s.dims().to_vec());
+        Tensor::zeros(1, dtype, dev)?
+            .reshape(vec![1; s.rank()])?
+            .broadcast_as(s)
+    }
+    fn get_unchecked(&self, name: &str, _: DType, _: &Device) -> candle_core::Result<Tensor> {
+        candle_core::bail!("tensor {name} requested without a shape")
+    }
+    fn contains_tensor(&self, _name: &str) -> bool {
+        true
+    }
+}
+
+/// Runs `build` on a recording `VarBuilder` and returns every requested tensor.
+pub fn record_tensors<T>(
+    build: impl FnOnce(VarBuilder) -> std::result::Result<T, Sam2Error>,
+) -> Result<BTreeMap<String, Vec<usize>>> {
+    let recorder = std::sync::Arc::new(TensorRecorder::default());
+    struct Shared(std::sync::Arc<TensorRecorder>);
+    impl SimpleBackend for Shared {
+        fn get(
+            &self,
+            s: candle_core::Shape,
+            n: &str,
+            i: Init,
+            d: DType,
+            dev: &Device,
+        ) -> candle_core::Result<Tensor> {
+            self.0.get(s, n, i, d, dev)
+        }
+        fn get_unchecked(&self, n: &str, d: DType, dev: &Device) -> candle_core::Result<Tensor> {
+            self.0.get_unchecked(n, d, dev)
+        }
+        fn contains_tensor(&self, n: &str) -> bool {
+            self.0.contains_tensor(n)
+        }
+    }
+    let vb = VarBuilder::from_backend(Box::new(Shared(recorder.clone())), DType::F32, Device::Cpu);
+    build(vb)?;
+    let seen = recorder.seen.lock().unwrap().clone();
+    Ok(seen)
+}

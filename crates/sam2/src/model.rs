@@ -1,0 +1,179 @@
+//! The SAM 2.1 image path: image encoder, the decoder's high-res projections,
+//! prompt encoder and mask decoder, as `SAM2Base.forward_image` and
+//! `_forward_sam_heads` run them on a frame without memory (the first frame of a
+//! video, or a single image).
+
+use crate::checkpoint::{record_tensors, Checkpoint};
+use crate::error::{Result, Sam2Error};
+use crate::variant::Variant;
+use candle_core::{Device, Tensor};
+use candle_nn::VarBuilder;
+use hiera::{ImageEncoder, ImageEncoderConfig};
+use sam2_decoder::{MaskDecoder, MaskDecoderConfig, PromptEncoder, Prompts};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Side of the square model input.
+pub const IMAGE_SIZE: usize = 1024;
+/// Stride of the lowest-resolution feature map (64² at 1024²).
+pub const BACKBONE_STRIDE: usize = 16;
+
+/// The architecture of one SAM 2.1 variant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sam2Config {
+    pub variant: Variant,
+    pub image_encoder: ImageEncoderConfig,
+    pub mask_decoder: MaskDecoderConfig,
+    pub image_size: usize,
+}
+
+impl Sam2Config {
+    /// The official configuration of `variant` (`configs/sam2.1/sam2.1_hiera_*.yaml`).
+    pub fn official(variant: Variant) -> Self {
+        Self {
+            variant,
+            image_encoder: variant.config(),
+            mask_decoder: MaskDecoderConfig::default(),
+            image_size: IMAGE_SIZE,
+        }
+    }
+
+    /// Side of the image embedding, 64 for 1024² inputs.
+    pub fn embedding_size(&self) -> usize {
+        self.image_size / BACKBONE_STRIDE
+    }
+}
+
+/// Keys the image path does not use but a SAM 2.1 checkpoint holds: the video
+/// model's memory modules and temporal parameters.
+pub fn is_video_only_key(key: &str) -> bool {
+    const PREFIXES: [&str; 9] = [
+        "memory_attention.",
+        "memory_encoder.",
+        "maskmem_tpos_enc",
+        "no_mem_pos_enc",
+        "no_obj_ptr",
+        "obj_ptr_proj.",
+        "obj_ptr_tpos_proj.",
+        "no_obj_embed_spatial",
+        "mask_downsample.",
+    ];
+    PREFIXES.iter().any(|p| key.starts_with(p))
+}
+
+/// Image features of one frame (`SAM2Base.forward_image` + `_prepare_backbone_features`).
+#[derive(Debug, Clone)]
+pub struct ImageFeatures {
+    /// Lowest-resolution neck feature `[1, 256, 64, 64]` (before any memory conditioning).
+    pub vision_features: Tensor,
+    /// Its sine position encoding `[1, 256, 64, 64]`.
+    pub vision_pos_enc: Tensor,
+    /// High-res features after `conv_s0`/`conv_s1`: `[1, 32, 256, 256]`, `[1, 64, 128, 128]`.
+    pub high_res: (Tensor, Tensor),
+}
+
+/// The SAM 2.1 image path.
+pub struct Sam2ImageModel {
+    pub config: Sam2Config,
+    pub image_encoder: ImageEncoder,
+    pub prompt_encoder: PromptEncoder,
+    pub mask_decoder: MaskDecoder,
+    /// `no_mem_embed` `[1, 1, 256]`, added to the vision feature of frames without memory.
+    pub no_mem_embed: Tensor,
+}
+
+impl Sam2ImageModel {
+    /// Builds the image path from a full SAM 2.1 state dict.
+    pub fn new(config: &Sam2Config, vb: VarBuilder) -> Result<Self> {
+        let emb = config.embedding_size();
+        let d = config.mask_decoder.transformer_dim;
+        Ok(Self {
+            image_encoder: ImageEncoder::new(&config.image_encoder, vb.pp("image_encoder"))?,
+            prompt_encoder: PromptEncoder::new(
+                d,
+                (emb, emb),
+                (config.image_size, config.image_size),
+                16,
+                vb.pp("sam_prompt_encoder"),
+            )?,
+            mask_decoder: MaskDecoder::new(&config.mask_decoder, vb.pp("sam_mask_decoder"))?,
+            no_mem_embed: vb.get((1, 1, d), "no_mem_embed")?,
+            config: config.clone(),
+        })
+    }
+
+    /// Every tensor (name and shape) the image path reads from a checkpoint.
+    pub fn expected_tensors(config: &Sam2Config) -> Result<BTreeMap<String, Vec<usize>>> {
+        record_tensors(|vb| Self::new(config, vb))
+    }
+
+    /// Loads a checkpoint file (`.pt` or `.safetensors`), detects its variant (or checks
+    /// the one asked for), verifies every key and shape, and builds the model on `device`.
+    pub fn from_checkpoint(
+        path: impl AsRef<Path>,
+        variant: Option<Variant>,
+        device: &Device,
+    ) -> Result<Self> {
+        let ckpt = Checkpoint::load(path)?;
+        Self::from_loaded(&ckpt, variant, device)
+    }
+
+    pub fn from_loaded(
+        ckpt: &Checkpoint,
+        variant: Option<Variant>,
+        device: &Device,
+    ) -> Result<Self> {
+        let variant = ckpt.resolve_variant(variant)?;
+        let config = Sam2Config::official(variant);
+        let expected = Self::expected_tensors(&config)?;
+        ckpt.check_keys(variant, &expected, is_video_only_key)?;
+        Self::new(&config, ckpt.var_builder(device))
+    }
+
+    /// Runs the image encoder on a preprocessed `[1, 3, 1024, 1024]` frame.
+    pub fn encode_image(&self, image: &Tensor) -> Result<ImageFeatures> {
+        let out = self.image_encoder.forward(image)?;
+        let n = out.backbone_fpn.len();
+        if n < 3 {
+            return Err(Sam2Error::Candle(candle_core::Error::Msg(format!(
+                "expected 3 feature levels, got {n}"
+            ))));
+        }
+        let high_res = self
+            .mask_decoder
+            .project_high_res(&out.backbone_fpn[0], &out.backbone_fpn[1])?;
+        Ok(ImageFeatures {
+            vision_features: out.vision_features,
+            vision_pos_enc: out.vision_pos_enc[n - 1].clone(),
+            high_res,
+        })
+    }
+
+    /// The vision feature of a frame without memory: `vision_features + no_mem_embed`
+    /// (`directly_add_no_mem_embed`), `[1, 256, 64, 64]`.
+    pub fn no_memory_feature(&self, features: &ImageFeatures) -> Result<Tensor> {
+        let d = self.no_mem_embed.dim(2)?;
+        Ok(features
+            .vision_features
+            .broadcast_add(&self.no_mem_embed.reshape((1, d, 1, 1))?)?)
+    }
+
+    /// Prompt encoder + mask decoder on a (possibly memory-conditioned) feature
+    /// `pix_feat [1, 256, 64, 64]`, returning all four mask tokens' outputs.
+    pub fn decode(
+        &self,
+        pix_feat: &Tensor,
+        features: &ImageFeatures,
+        prompts: &Prompts,
+    ) -> Result<sam2_decoder::mask_decoder::AllMasks> {
+        let (sparse, dense) = self.prompt_encoder.forward(prompts)?;
+        let (s0, s1) = (&features.high_res.0, &features.high_res.1);
+        Ok(self.mask_decoder.predict_masks(
+            pix_feat,
+            self.prompt_encoder.dense_pe(),
+            &sparse,
+            &dense,
+            Some((s0, s1)),
+        )?)
+    }
+}
