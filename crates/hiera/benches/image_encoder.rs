@@ -1,0 +1,54 @@
+//! Image encoder (trunk + neck) wall time on CPU, seeded weights, one 1024² frame.
+//!
+//! `RAYON_NUM_THREADS=2 cargo bench -p hiera --bench image_encoder`
+//! Environment: `HIERA_BENCH_PRESET` (tiny | small | base_plus | large, default tiny),
+//! `HIERA_BENCH_SIZE` (default 1024), `HIERA_BENCH_ITERS` (default 5).
+//! Compare with `tools/bench_reference_encoder.py` on the same machine.
+
+use candle_core::Device;
+use hiera::{ImageEncoder, Preset};
+use std::time::Instant;
+
+fn env_or<T: std::str::FromStr>(key: &str, default: T) -> T {
+    std::env::var(key)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let preset_name = std::env::var("HIERA_BENCH_PRESET").unwrap_or_else(|_| "tiny".into());
+    let preset = Preset::ALL
+        .into_iter()
+        .find(|p| p.name() == preset_name)
+        .ok_or_else(|| format!("unknown preset {preset_name}"))?;
+    let size: usize = env_or("HIERA_BENCH_SIZE", 1024);
+    let iters: usize = env_or("HIERA_BENCH_ITERS", 5);
+    let dev = Device::Cpu;
+    let vb = sam2_testkit::seeded_var_builder(1, &dev);
+    let encoder = ImageEncoder::new(&preset.config(), vb.pp("image_encoder"))?;
+    let x = sam2_testkit::parity_input(&sam2_testkit::crossing_frame_u8(), size)?;
+    let threads = candle_core::utils::get_num_threads();
+    let t0 = Instant::now();
+    encoder.forward(&x)?;
+    println!(
+        "hiera {preset_name} {size}x{size}, {threads} threads: warm-up {:.3} s",
+        t0.elapsed().as_secs_f64()
+    );
+    let mut times = Vec::with_capacity(iters);
+    for _ in 0..iters {
+        let t = Instant::now();
+        let out = encoder.forward(&x)?;
+        // the outputs are computed eagerly; touching them keeps the work honest
+        let _ = out.vision_features.dims();
+        times.push(t.elapsed().as_secs_f64());
+    }
+    times.sort_by(f64::total_cmp);
+    println!(
+        "trunk+neck: median {:.3} s, min {:.3} s, max {:.3} s over {iters} runs",
+        times[iters / 2],
+        times[0],
+        times[iters - 1]
+    );
+    Ok(())
+}

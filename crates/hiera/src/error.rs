@@ -1,0 +1,25 @@
+//! Errors of the image encoder.
+
+/// What can go wrong building or running the image encoder.
+#[derive(Debug, thiserror::Error)]
+pub enum HieraError {
+    /// A configuration value is inconsistent; `field` names the config field.
+    #[error("invalid image encoder config: {field}: {reason}")]
+    Config { field: &'static str, reason: String },
+    /// The input tensor does not have the shape the encoder accepts.
+    #[error("invalid image encoder input: expected {expected}, found shape {found:?}")]
+    Input { expected: String, found: Vec<usize> },
+    /// A tensor operation failed, or a weight is missing or has the wrong shape
+    /// (candle's message names the state-dict key).
+    #[error(transparent)]
+    Candle(#[from] candle_core::Error),
+}
+
+pub type Result<T> = std::result::Result<T, HieraError>;
+
+pub(crate) fn config_err(field: &'static str, reason: impl Into<String>) -> HieraError {
+    HieraError::Config {
+        field,
+        reason: reason.into(),
+    }
+}

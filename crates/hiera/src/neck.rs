@@ -1,0 +1,111 @@
+//! `sam2/modeling/backbones/image_encoder.py::FpnNeck`: 1×1 lateral convolutions to
+//! `d_model` channels and a top-down path (nearest 2× upsampling, summed) on the
+//! configured levels. No output convolution.
+
+use crate::config::{FpnNeckConfig, FuseType};
+use crate::error::{HieraError, Result};
+use crate::position_encoding::PositionEmbeddingSine;
+use candle_core::Tensor;
+use candle_nn::VarBuilder;
+
+/// The FPN neck. Level 0 is the highest resolution (first trunk stage).
+#[derive(Debug)]
+pub struct FpnNeck {
+    /// Lateral 1×1 convolution per conv index (conv 0 = lowest resolution level),
+    /// weight as a matrix `[d_model, C]` and bias `[d_model]`.
+    convs: Vec<(Tensor, Tensor)>,
+    top_down_levels: Vec<usize>,
+    fuse_type: FuseType,
+    d_model: usize,
+    position_encoding: PositionEmbeddingSine,
+}
+
+impl FpnNeck {
+    /// Weights under `vb` as in the state dict under `image_encoder.neck`
+    /// (`convs.{i}.conv.weight` `[d_model, C_i, 1, 1]`, `convs.{i}.conv.bias`).
+    pub fn new(cfg: &FpnNeckConfig, vb: VarBuilder) -> Result<Self> {
+        let d = cfg.d_model;
+        let convs = cfg
+            .backbone_channel_list
+            .iter()
+            .enumerate()
+            .map(|(i, &c)| {
+                let vb = vb.pp("convs").pp(i).pp("conv");
+                let w = vb.get((d, c, 1, 1), "weight")?.reshape((d, c))?;
+                let b = vb.get(d, "bias")?;
+                Ok((w, b))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let n = convs.len();
+        Ok(Self {
+            convs,
+            top_down_levels: cfg
+                .fpn_top_down_levels
+                .clone()
+                .unwrap_or_else(|| (0..n).collect()),
+            fuse_type: cfg.fuse_type,
+            d_model: d,
+            position_encoding: PositionEmbeddingSine::new(&cfg.position_encoding)?,
+        })
+    }
+
+    pub fn position_encoding(&self) -> &PositionEmbeddingSine {
+        &self.position_encoding
+    }
+
+    /// `x` `[B, C, H, W]` (best as a channels-first view of channels-last data, as the
+    /// trunk returns it) → `[B, d_model, H, W]` contiguous.
+    fn lateral(&self, conv: usize, x: &Tensor) -> Result<Tensor> {
+        let (w, bias) = &self.convs[conv];
+        let (b, c, h, wd) = x.dims4()?;
+        if c != w.dim(1)? {
+            return Err(HieraError::Input {
+                expected: format!("{} channels at neck conv {conv}", w.dim(1)?),
+                found: x.dims().to_vec(),
+            });
+        }
+        // tokens as columns: [B, C, H·W]; W [d, C] · X → [B, d, H·W], already channels-first
+        let tokens = x
+            .permute((0, 2, 3, 1))?
+            .contiguous()?
+            .reshape((b, h * wd, c))?
+            .transpose(1, 2)?;
+        let y = w.broadcast_left(b)?.matmul(&tokens)?;
+        Ok(y.broadcast_add(&bias.reshape((1, self.d_model, 1))?)?
+            .reshape((b, self.d_model, h, wd))?)
+    }
+
+    /// Trunk outputs `xs[i]` `[B, C_i, H_i, W_i]` (highest resolution first) → neck
+    /// features `[B, d_model, H_i, W_i]` per level. The reference also returns the
+    /// position encoding of each level; here [`FpnNeck::position_encoding`] computes
+    /// it on demand, so that levels dropped by `scalp` cost nothing.
+    pub fn forward(&self, xs: &[Tensor]) -> Result<Vec<Tensor>> {
+        let n = self.convs.len();
+        if xs.len() != n {
+            return Err(HieraError::Input {
+                expected: format!("{n} trunk levels"),
+                found: vec![xs.len()],
+            });
+        }
+        let mut out: Vec<Option<Tensor>> = vec![None; n];
+        let mut prev: Option<Tensor> = None;
+        for i in (0..n).rev() {
+            let lateral = self.lateral(n - 1 - i, &xs[i])?;
+            let features = match prev.as_ref() {
+                Some(p) if self.top_down_levels.contains(&i) => {
+                    let (_, _, h, w) = p.dims4()?;
+                    let top_down = p.upsample_nearest2d(2 * h, 2 * w)?;
+                    let sum = (lateral + top_down)?;
+                    match self.fuse_type {
+                        FuseType::Sum => sum,
+                        FuseType::Avg => (sum * 0.5)?,
+                    }
+                }
+                _ => lateral,
+            };
+            out[i] = Some(features.clone());
+            prev = Some(features);
+        }
+        Ok(out.into_iter().flatten().collect())
+    }
+}
