@@ -179,7 +179,7 @@ impl Checkpoint {
     /// (unless `allowed_extra(key)` says the key belongs to a part not built here).
     pub fn check_keys(
         &self,
-        variant: Variant,
+        variant: &str,
         expected: &BTreeMap<String, Vec<usize>>,
         allowed_extra: impl Fn(&str) -> bool,
     ) -> Result<()> {
@@ -220,7 +220,7 @@ impl Checkpoint {
         }
         Err(Sam2Error::KeyMismatch {
             path: self.path.clone(),
-            variant: variant.name().into(),
+            variant: variant.into(),
             details,
         })
     }

@@ -11,6 +11,7 @@ pub mod model;
 pub mod postprocess;
 pub mod preprocess;
 pub mod prompt;
+pub mod testing;
 pub mod variant;
 
 pub use checkpoint::{Checkpoint, CheckpointFormat};

@@ -21,7 +21,8 @@ pub const BACKBONE_STRIDE: usize = 16;
 /// The architecture of one SAM 2.1 variant.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sam2Config {
-    pub variant: Variant,
+    /// The official variant this is, `None` for a custom architecture.
+    pub variant: Option<Variant>,
     pub image_encoder: ImageEncoderConfig,
     pub mask_decoder: MaskDecoderConfig,
     pub image_size: usize,
@@ -31,7 +32,7 @@ impl Sam2Config {
     /// The official configuration of `variant` (`configs/sam2.1/sam2.1_hiera_*.yaml`).
     pub fn official(variant: Variant) -> Self {
         Self {
-            variant,
+            variant: Some(variant),
             image_encoder: variant.config(),
             mask_decoder: MaskDecoderConfig::default(),
             image_size: IMAGE_SIZE,
@@ -124,10 +125,20 @@ impl Sam2ImageModel {
         device: &Device,
     ) -> Result<Self> {
         let variant = ckpt.resolve_variant(variant)?;
-        let config = Sam2Config::official(variant);
-        let expected = Self::expected_tensors(&config)?;
-        ckpt.check_keys(variant, &expected, is_video_only_key)?;
-        Self::new(&config, ckpt.var_builder(device))
+        Self::from_loaded_with_config(ckpt, &Sam2Config::official(variant), device)
+    }
+
+    /// Builds a model of an explicit (possibly custom) architecture from a checkpoint,
+    /// after checking every key and shape.
+    pub fn from_loaded_with_config(
+        ckpt: &Checkpoint,
+        config: &Sam2Config,
+        device: &Device,
+    ) -> Result<Self> {
+        let expected = Self::expected_tensors(config)?;
+        let name = config.variant.map(|v| v.name()).unwrap_or("(custom)");
+        ckpt.check_keys(name, &expected, is_video_only_key)?;
+        Self::new(config, ckpt.var_builder(device))
     }
 
     /// Runs the image encoder on a preprocessed `[1, 3, 1024, 1024]` frame.
