@@ -1,0 +1,119 @@
+//! A folder of image frames, in natural file-name order.
+
+use std::path::{Path, PathBuf};
+
+use image::ImageReader;
+
+use crate::{Frame, FrameError, FrameSource};
+
+/// Frames read from the image files of one folder (see
+/// [`samosa_datasets::list_images`] for the order), each decoded when asked
+/// for.
+#[derive(Debug)]
+pub struct FolderSource {
+    dir: PathBuf,
+    files: Vec<PathBuf>,
+    size: (u32, u32),
+    next: usize,
+}
+
+impl FolderSource {
+    /// Lists the frames of `dir` and reads the first frame's size from its
+    /// header. Errors: `dir` missing or not a folder, no image files in it,
+    /// a first frame whose header cannot be read.
+    pub fn open(dir: &Path) -> Result<Self, FrameError> {
+        if !dir.exists() {
+            return Err(FrameError::NotFound {
+                path: dir.to_path_buf(),
+            });
+        }
+        if !dir.is_dir() {
+            return Err(FrameError::Unsupported {
+                path: dir.to_path_buf(),
+                message: "not a folder of frames".into(),
+            });
+        }
+        let files = samosa_datasets::list_images(dir)?;
+        let Some(first) = files.first() else {
+            return Err(FrameError::EmptyFolder {
+                dir: dir.to_path_buf(),
+            });
+        };
+        let size = reader(first)?
+            .into_dimensions()
+            .map_err(|e| decode_error(first, e))?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            files,
+            size,
+            next: 0,
+        })
+    }
+
+    /// The frame files, in the order they are delivered.
+    pub fn files(&self) -> &[PathBuf] {
+        &self.files
+    }
+}
+
+fn reader(path: &Path) -> Result<ImageReader<std::io::BufReader<std::fs::File>>, FrameError> {
+    ImageReader::open(path)
+        .map_err(|e| FrameError::io(path, e))?
+        .with_guessed_format()
+        .map_err(|e| FrameError::io(path, e))
+}
+
+/// Decodes one image file (any size) to RGB; errors name the file.
+pub fn read_image(path: &Path) -> Result<image::RgbImage, FrameError> {
+    if !path.exists() {
+        return Err(FrameError::NotFound {
+            path: path.to_path_buf(),
+        });
+    }
+    Ok(reader(path)?
+        .decode()
+        .map_err(|e| decode_error(path, e))?
+        .into_rgb8())
+}
+
+fn decode_error(path: &Path, e: image::ImageError) -> FrameError {
+    FrameError::Decode {
+        frame: path.display().to_string(),
+        message: e.to_string(),
+    }
+}
+
+impl FrameSource for FolderSource {
+    fn next_frame(&mut self) -> Result<Option<Frame>, FrameError> {
+        let Some(path) = self.files.get(self.next) else {
+            return Ok(None);
+        };
+        let index = self.next;
+        self.next += 1;
+        let image = read_image(path)?;
+        let name = path.display().to_string();
+        let (width, height) = image.dimensions();
+        if (width, height) != self.size {
+            return Err(FrameError::SizeMismatch {
+                frame: name,
+                width,
+                height,
+                first_width: self.size.0,
+                first_height: self.size.1,
+            });
+        }
+        Ok(Some(Frame { index, name, image }))
+    }
+
+    fn len(&self) -> Option<usize> {
+        Some(self.files.len())
+    }
+
+    fn frame_size(&self) -> (u32, u32) {
+        self.size
+    }
+
+    fn path(&self) -> &Path {
+        &self.dir
+    }
+}

@@ -1,0 +1,104 @@
+//! Frame sources for tracking: frames delivered one at a time, in order, as
+//! [`image::RgbImage`], never the whole video decoded up front.
+//!
+//! | source | input | needs |
+//! |---|---|---|
+//! | [`FolderSource`] | a folder of JPEG/PNG (or BMP) frames, natural order: `0001.jpg`, `00000.jpg`, `frame_2.png` < `frame_10.png` | nothing |
+//! | [`Mp4Source`] | H.264 in `.mp4`/`.m4v`/`.mov`, decoded in Rust-built OpenH264 | nothing (OpenH264's C++ source is compiled by `cc`) |
+//! | `FfmpegSource` | any other video (e.g. MPEG-4 Part 2 `.avi`) | the `ffmpeg` cargo feature and the FFmpeg libraries |
+//!
+//! [`open_source`] picks one by what the path is:
+//!
+//! ```no_run
+//! use samosa_frames::open_source;
+//! # fn main() -> Result<(), samosa_frames::FrameError> {
+//! let mut source = open_source("video.mp4".as_ref())?;
+//! let (width, height) = source.frame_size();
+//! while let Some(frame) = source.next_frame()? {
+//!     assert_eq!(frame.image.dimensions(), (width, height));
+//!     println!("{} ({} of {:?})", frame.name, frame.index + 1, source.len());
+//! }
+//! # Ok(())
+//! # }
+//! ```
+
+mod error;
+mod folder;
+
+use std::path::Path;
+
+pub use error::FrameError;
+pub use folder::{read_image, FolderSource};
+pub use image::RgbImage;
+
+/// One decoded frame.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// 0-based position in presentation order.
+    pub index: usize,
+    /// What to call the frame in messages: its file path for a folder,
+    /// `video.mp4 frame 12` (1-based) for a video.
+    pub name: String,
+    /// The frame, `frame_size()` of its source.
+    pub image: RgbImage,
+}
+
+/// Frames of one sequence, in presentation order, one at a time.
+pub trait FrameSource {
+    /// The next frame, or `Ok(None)` after the last one. A frame that cannot
+    /// be decoded, or has another size than the first, is an error naming
+    /// that frame.
+    fn next_frame(&mut self) -> Result<Option<Frame>, FrameError>;
+
+    /// The number of frames, when it is known before decoding them.
+    fn len(&self) -> Option<usize>;
+
+    /// `(width, height)` of every frame.
+    fn frame_size(&self) -> (u32, u32);
+
+    /// The folder or video file the frames come from.
+    fn path(&self) -> &Path;
+}
+
+/// Extensions read as MP4 (ISO base media) containers.
+const MP4_EXTENSIONS: [&str; 3] = ["mp4", "m4v", "mov"];
+
+/// Opens `path` as a frame folder when it is a directory, as a video
+/// otherwise: `.mp4`/`.m4v`/`.mov` through [`Mp4Source`], anything else
+/// through FFmpeg when built with the `ffmpeg` feature (else an error naming
+/// the feature).
+pub fn open_source(path: &Path) -> Result<Box<dyn FrameSource>, FrameError> {
+    let meta = std::fs::metadata(path).map_err(|e| match e.kind() {
+        std::io::ErrorKind::NotFound => FrameError::NotFound {
+            path: path.to_path_buf(),
+        },
+        _ => FrameError::io(path, e),
+    })?;
+    if meta.is_dir() {
+        return Ok(Box::new(FolderSource::open(path)?));
+    }
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .unwrap_or_default();
+    if MP4_EXTENSIONS.contains(&ext.as_str()) {
+        return open_mp4(path);
+    }
+    open_other_video(path, &ext)
+}
+
+fn open_mp4(path: &Path) -> Result<Box<dyn FrameSource>, FrameError> {
+    Err(FrameError::Unsupported {
+        path: path.to_path_buf(),
+        message: "MP4 decoding is not built yet".into(),
+    })
+}
+
+fn open_other_video(path: &Path, ext: &str) -> Result<Box<dyn FrameSource>, FrameError> {
+    let _ = ext;
+    Err(FrameError::NeedsFfmpeg {
+        path: path.to_path_buf(),
+        what: "this video format".into(),
+    })
+}
