@@ -5,8 +5,11 @@
 
 pub mod metrics;
 pub mod nonlinear;
+pub mod plots;
 mod protocol;
+pub mod report;
 pub mod results;
+pub mod score;
 pub mod submission;
 
 pub use metrics::{average, score_sequence, DatasetCurves, MetricError, SequenceCurves, Summary};

@@ -92,7 +92,7 @@ pub fn score_sequence(
 /// Threshold `i` of `n` evenly spaced from 0 to `stop`, computed as numpy's
 /// `linspace` / `arange` do (`i * step`, the last one exactly `stop`), so that
 /// ties at a threshold are decided as in the reference toolkits.
-pub(crate) fn linspace(stop: f64, n: usize) -> Vec<f64> {
+pub fn linspace(stop: f64, n: usize) -> Vec<f64> {
     let step = stop / (n - 1) as f64;
     (0..n)
         .map(|i| if i == n - 1 { stop } else { i as f64 * step })

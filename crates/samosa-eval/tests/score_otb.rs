@@ -1,0 +1,184 @@
+//! `score_tracker` on the real OTB sequences in shared/data/sequences/otb
+//! (Crossing, 120 frames; Couple, 140 frames): the ground truth itself and a
+//! shifted copy, against values computed by hand from the protocol rules.
+
+use std::path::PathBuf;
+
+use samosa_datasets::{load_dataset, DatasetFormat, Sequence};
+use samosa_eval::results::{write_result, ResultFormat};
+use samosa_eval::score::{score_tracker, select, ScoreOptions};
+use samosa_eval::{plots, report, Protocol, Split};
+use samosa_geometry::BBox;
+
+fn otb() -> Vec<Sequence> {
+    let root = PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../../shared/data/sequences/otb"
+    ));
+    load_dataset(DatasetFormat::Otb, &root).unwrap()
+}
+
+fn write_all(dir: &std::path::Path, seqs: &[Sequence], f: impl Fn(&BBox) -> BBox) {
+    for s in seqs {
+        let boxes: Vec<BBox> = s.boxes.iter().map(&f).collect();
+        write_result(dir, &s.name, &boxes, ResultFormat::Txt).unwrap();
+    }
+}
+
+#[test]
+fn ground_truth_and_shifted_copy() {
+    let seqs = otb();
+    assert_eq!(seqs.iter().map(|s| s.len()).collect::<Vec<_>>(), [140, 120]);
+    let t = tempfile::tempdir().unwrap();
+    let (gt_dir, shifted_dir) = (t.path().join("gt"), t.path().join("shifted"));
+    write_all(&gt_dir, &seqs, |b| *b);
+    write_all(&shifted_dir, &seqs, |b| b.translate(3.0, 4.0));
+    let opts = ScoreOptions::for_dataset(DatasetFormat::Otb);
+    assert_eq!(opts.protocol, Protocol::Pytracking);
+    let sel = select(&seqs, &opts).unwrap();
+
+    // Ground truth: IoU 1 on every frame passes the 20 thresholds below 1
+    // (success needs IoU > threshold, so never at 1.0): AUC = 20/21.
+    let gt = score_tracker(&sel, "GT", &gt_dir, &opts).unwrap();
+    let s = gt.overall.summary;
+    assert!((s.auc - 2000.0 / 21.0).abs() < 1e-9, "{}", s.auc);
+    assert_eq!((s.precision, s.norm_precision), (100.0, Some(100.0)));
+
+    // Shifted by (3, 4): centre error exactly 5 px on every frame but the first
+    // (replaced by the ground truth). P@20 = 100; the precision curve at 4 px
+    // holds only the first frame; IoU = (w-3)(h-4) / (2wh - (w-3)(h-4)).
+    let sh = score_tracker(&sel, "shifted", &shifted_dir, &opts).unwrap();
+    assert_eq!(sh.overall.summary.precision, 100.0);
+    let first_only = (1.0 / 140.0 + 1.0 / 120.0) / 2.0;
+    assert!((sh.curves.precision[4] - first_only).abs() < 1e-12);
+    assert_eq!(sh.curves.precision[5], 1.0);
+    let mut auc = 0.0;
+    for s in &seqs {
+        let n = s.len() as f64;
+        let mut seq_auc = 0.0;
+        for i in 0..21 {
+            let thr = i as f64 * 0.05;
+            let hits = 1.0 // first frame: IoU 1
+                + s.boxes[1..]
+                    .iter()
+                    .filter(|b| {
+                        let inter = (b.w - 3.0) * (b.h - 4.0);
+                        inter / (2.0 * b.w * b.h - inter) > thr
+                    })
+                    .count() as f64;
+            seq_auc += if i == 20 { 0.0 } else { hits / n };
+        }
+        auc += seq_auc / 21.0 / 2.0;
+    }
+    assert!(
+        (sh.overall.summary.auc - 100.0 * auc).abs() < 1e-9,
+        "{} vs {}",
+        sh.overall.summary.auc,
+        100.0 * auc
+    );
+    assert!(sh.overall.summary.auc < 80.0 && sh.overall.summary.auc > 40.0);
+
+    // Per sequence and per attribute: both sequences carry the same five attributes.
+    assert_eq!(sh.per_sequence.len(), 2);
+    assert_eq!(sh.per_attribute.len(), 5);
+    assert_eq!(sh.per_attribute["Scale Variation"].sequences, 2);
+    assert_eq!(sh.per_attribute["Deformation"].summary, sh.overall.summary);
+
+    // Anti-UAV protocol on the same files: no absent frame, Acc = 100 for the ground truth.
+    let ua = ScoreOptions {
+        protocol: Protocol::AntiUav,
+        ..opts.clone()
+    };
+    let g = score_tracker(&sel, "GT", &gt_dir, &ua).unwrap();
+    assert!((g.overall.summary.acc.unwrap() - 100.0).abs() < 1e-9);
+
+    // Reports.
+    let table = report::markdown_table(Protocol::Pytracking, &[gt.clone(), sh.clone()], false);
+    assert!(
+        table.starts_with("| Tracker | AUC (%) | P (%) | P_norm (%) |"),
+        "{table}"
+    );
+    assert!(
+        table.contains("| GT | 95.24 | 100.00 | 100.00 |"),
+        "{table}"
+    );
+    let json = report::json_report(
+        "otb",
+        Protocol::Pytracking,
+        Split::All,
+        &[gt.clone(), sh.clone()],
+    );
+    assert_eq!(json["trackers"]["GT"]["sequences"], 2);
+    assert!(
+        (json["trackers"]["shifted"]["per_sequence"]["Crossing"]["precision"]
+            .as_f64()
+            .unwrap()
+            - 100.0)
+            .abs()
+            < 1e-12
+    );
+    assert!(json["trackers"]["GT"]["per_attribute"]["Scale Variation"]["auc"].is_number());
+
+    // Plots: PNG files with both trackers.
+    let files = plots::write_plots(
+        &t.path().join("plots"),
+        Protocol::Pytracking,
+        &[gt, sh],
+        " on OTB",
+    )
+    .unwrap();
+    assert_eq!(files.len(), 3);
+    for f in files {
+        let bytes = std::fs::read(&f).unwrap();
+        assert!(
+            bytes.starts_with(b"\x89PNG") && bytes.len() > 10_000,
+            "{}",
+            f.display()
+        );
+    }
+}
+
+#[test]
+fn missing_results_and_splits() {
+    let seqs = otb();
+    let t = tempfile::tempdir().unwrap();
+    write_all(t.path(), &seqs[..1], |b| *b);
+    let opts = ScoreOptions::for_dataset(DatasetFormat::Otb);
+    let sel = select(&seqs, &opts).unwrap();
+    let e = score_tracker(&sel, "x", t.path(), &opts)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("\"Crossing\"") && e.contains("Crossing.txt"),
+        "{e}"
+    );
+    // Couple (hand-held camera) is nonlinear, Crossing linear.
+    let names = |split| -> Vec<String> {
+        select(
+            &seqs,
+            &ScoreOptions {
+                split,
+                ..opts.clone()
+            },
+        )
+        .unwrap()
+        .iter()
+        .map(|s| s.name.clone())
+        .collect()
+    };
+    assert_eq!(names(Split::Nonlinear), ["Couple"]);
+    assert_eq!(names(Split::Linear), ["Crossing"]);
+    let e = select(
+        &seqs[1..],
+        &ScoreOptions {
+            split: Split::Nonlinear,
+            ..opts.clone()
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("no sequence left") && e.contains("nonlinear"),
+        "{e}"
+    );
+}
