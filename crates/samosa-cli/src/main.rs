@@ -4,6 +4,8 @@
 
 use clap::{Parser, Subcommand};
 
+mod eval;
+
 #[derive(Parser)]
 #[command(name = "samosa", version, about = "SAM 2.1 / SAMOSA object tracking in pure Rust")]
 struct Cli {
@@ -15,6 +17,8 @@ struct Cli {
 enum Command {
     /// Print the build's version and enabled devices.
     Info,
+    /// Score trackers on benchmarks, split videos into linear/nonlinear.
+    Eval(eval::Args),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -24,5 +28,6 @@ fn main() -> anyhow::Result<()> {
             println!("samosa {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
+        Command::Eval(args) => eval::run(args),
     }
 }

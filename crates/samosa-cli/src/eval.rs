@@ -1,0 +1,207 @@
+//! `samosa eval`: score result folders on a benchmark, report the
+//! linear/nonlinear split, pack a TrackingNet submission.
+//!
+//! `samosa eval run` (running a tracker over a dataset) needs `samosa-tracker`
+//! and is not available yet; the result-file, resume and shard logic it will
+//! use is in `samosa_eval::results`.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args as ClapArgs, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use samosa_datasets::{load_dataset, DatasetFormat};
+use samosa_eval::score::{score_tracker, select, ScoreOptions};
+use samosa_eval::{nonlinear_frame_share, plots, report, NonlinearThresholds, Protocol, Split};
+
+#[derive(ClapArgs)]
+pub struct Args {
+    #[command(subcommand)]
+    command: EvalCommand,
+}
+
+#[derive(Subcommand)]
+enum EvalCommand {
+    /// Score one or more trackers' result folders and print a table in the paper's layout.
+    Score(ScoreArgs),
+    /// Report which videos of a dataset are nonlinear (the paper's "Performance in Nonlinear Scenes").
+    Split(SplitArgs),
+    /// Pack TrackingNet test results into the evaluation server's zip layout.
+    TrackingnetZip(ZipArgs),
+}
+
+#[derive(ClapArgs)]
+struct DatasetArgs {
+    /// Dataset layout: lasot, lasot-test, otb, otb-json, trackingnet, got10k,
+    /// antiuav410, antiuav-json, antiuav-json-rgb, dut-antiuav.
+    #[arg(long)]
+    dataset: DatasetFormat,
+    /// Dataset root folder (or the JSON file for otb-json).
+    #[arg(long)]
+    root: PathBuf,
+}
+
+#[derive(ClapArgs)]
+struct ScoreArgs {
+    #[command(flatten)]
+    data: DatasetArgs,
+    /// Result folders as NAME=DIR (one file per sequence: NAME.txt, NAME.json or NAME/NAME_001.txt).
+    #[arg(long, required = true, num_args = 1.., value_parser = parse_named_dir)]
+    results: Vec<(String, PathBuf)>,
+    /// Score all videos, or only the linear or nonlinear ones.
+    #[arg(long, default_value = "all")]
+    split: Split,
+    /// Override the dataset's protocol: pytracking, trackingnet or antiuav.
+    #[arg(long)]
+    protocol: Option<Protocol>,
+    /// Also report the Anti-UAV challenge state accuracy (with its penalty term).
+    #[arg(long)]
+    state_accuracy: bool,
+    /// Write the JSON report here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Write success/precision plot PNGs into this folder.
+    #[arg(long)]
+    plots: Option<PathBuf>,
+}
+
+#[derive(ClapArgs)]
+struct SplitArgs {
+    #[command(flatten)]
+    data: DatasetArgs,
+    /// Print every video's nonlinear-frame share.
+    #[arg(long)]
+    list: bool,
+}
+
+#[derive(ClapArgs)]
+struct ZipArgs {
+    /// The TrackingNet TEST folder (anno/ and frames/).
+    #[arg(long)]
+    root: PathBuf,
+    /// Folder of <seq>.txt results.
+    #[arg(long)]
+    results: PathBuf,
+    /// The zip file to write.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+fn parse_named_dir(s: &str) -> Result<(String, PathBuf), String> {
+    match s.split_once('=') {
+        Some((name, dir)) if !name.is_empty() && !dir.is_empty() => {
+            Ok((name.to_string(), PathBuf::from(dir)))
+        }
+        _ => Err(format!("expected NAME=DIR, found {s:?}")),
+    }
+}
+
+pub fn run(args: Args) -> Result<()> {
+    match args.command {
+        EvalCommand::Score(a) => score(a),
+        EvalCommand::Split(a) => split(a),
+        EvalCommand::TrackingnetZip(a) => trackingnet_zip(a),
+    }
+}
+
+fn load(data: &DatasetArgs) -> Result<Vec<samosa_datasets::Sequence>> {
+    load_dataset(data.dataset, &data.root).with_context(|| {
+        format!(
+            "loading {} dataset from {}",
+            data.dataset,
+            data.root.display()
+        )
+    })
+}
+
+fn score(a: ScoreArgs) -> Result<()> {
+    let seqs = load(&a.data)?;
+    let mut opts = ScoreOptions::for_dataset(a.data.dataset);
+    opts.split = a.split;
+    if let Some(p) = a.protocol {
+        opts.protocol = p;
+    }
+    let selected = select(&seqs, &opts)?;
+    for (name, dir) in &a.results {
+        if !dir.is_dir() {
+            bail!("result folder of {name} does not exist: {}", dir.display());
+        }
+    }
+    let bar = ProgressBar::new(a.results.len() as u64).with_style(
+        ProgressStyle::with_template("scoring {pos}/{len} {msg}").expect("static template"),
+    );
+    let mut trackers = Vec::new();
+    for (name, dir) in &a.results {
+        bar.set_message(name.clone());
+        trackers.push(score_tracker(&selected, name, dir, &opts)?);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    println!(
+        "{} ({} of {} videos, split {}, {} protocol)\n",
+        a.data.dataset,
+        selected.len(),
+        seqs.len(),
+        opts.split,
+        opts.protocol
+    );
+    print!(
+        "{}",
+        report::markdown_table(opts.protocol, &trackers, a.state_accuracy)
+    );
+    if let Some(path) = &a.json {
+        let doc = report::json_report(a.data.dataset.name(), opts.protocol, opts.split, &trackers);
+        std::fs::write(path, serde_json::to_string_pretty(&doc)? + "\n")
+            .with_context(|| format!("writing {}", path.display()))?;
+        eprintln!("wrote {}", path.display());
+    }
+    if let Some(dir) = &a.plots {
+        let subtitle = format!(" on {}, {} videos", a.data.dataset, opts.split);
+        for f in plots::write_plots(dir, opts.protocol, &trackers, &subtitle)? {
+            eprintln!("wrote {}", f.display());
+        }
+    }
+    Ok(())
+}
+
+fn split(a: SplitArgs) -> Result<()> {
+    let seqs = load(&a.data)?;
+    let th = NonlinearThresholds::default();
+    let shares: Vec<(String, f64)> = seqs
+        .iter()
+        .map(|s| {
+            (
+                s.name.clone(),
+                nonlinear_frame_share(&s.boxes, &s.visible, &th),
+            )
+        })
+        .collect();
+    let nonlinear = shares.iter().filter(|(_, f)| *f > th.video_share).count();
+    if a.list {
+        for (name, f) in &shares {
+            let tag = if *f > th.video_share {
+                "nonlinear"
+            } else {
+                "linear"
+            };
+            println!("{name}\t{:.1}%\t{tag}", 100.0 * f);
+        }
+    }
+    let mean = shares.iter().map(|(_, f)| f).sum::<f64>() / shares.len().max(1) as f64;
+    println!(
+        "{}: {nonlinear} of {} videos nonlinear ({:.1}%); mean nonlinear-frame share {:.1}%",
+        a.data.dataset,
+        seqs.len(),
+        100.0 * nonlinear as f64 / seqs.len().max(1) as f64,
+        100.0 * mean
+    );
+    Ok(())
+}
+
+fn trackingnet_zip(a: ZipArgs) -> Result<()> {
+    let seqs = load_dataset(DatasetFormat::TrackingNet, &a.root)
+        .with_context(|| format!("loading TrackingNet from {}", a.root.display()))?;
+    let n = samosa_eval::submission::write_trackingnet_submission(&seqs, &a.results, &a.out)?;
+    println!("wrote {} ({n} sequences)", a.out.display());
+    Ok(())
+}

@@ -1,0 +1,166 @@
+//! `samosa eval score` / `samosa eval split` end to end on the real OTB
+//! sequences in shared/data/sequences/otb.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn otb() -> PathBuf {
+    PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../../shared/data/sequences/otb"
+    ))
+}
+
+fn samosa(args: &[&str]) -> (bool, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_samosa"))
+        .args(args)
+        .output()
+        .expect("run samosa");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
+}
+
+/// A fresh scratch folder holding the ground truth as a tracker's results.
+fn gt_results(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("samosa-eval-cli-{tag}-{}", std::process::id()));
+    let res = dir.join("gt");
+    std::fs::create_dir_all(&res).unwrap();
+    for s in ["Crossing", "Couple"] {
+        let gt = std::fs::read_to_string(otb().join(s).join("groundtruth_rect.txt")).unwrap();
+        std::fs::write(res.join(format!("{s}.txt")), gt.replace('\t', ",")).unwrap();
+    }
+    dir
+}
+
+#[test]
+fn score_ground_truth_table_json_and_plots() {
+    let dir = gt_results("score");
+    let (json, plots) = (dir.join("r.json"), dir.join("plots"));
+    let res = format!("GT={}", dir.join("gt").display());
+    let (ok, out, err) = samosa(&[
+        "eval",
+        "score",
+        "--dataset",
+        "otb",
+        "--root",
+        otb().to_str().unwrap(),
+        "--results",
+        &res,
+        "--json",
+        json.to_str().unwrap(),
+        "--plots",
+        plots.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(
+        out.contains("| Tracker | AUC (%) | P (%) | P_norm (%) |"),
+        "{out}"
+    );
+    assert!(out.contains("| GT | 95.24 | 100.00 | 100.00 |"), "{out}");
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(doc["dataset"], "otb");
+    assert_eq!(doc["trackers"]["GT"]["sequences"], 2);
+    assert!(plots.join("success.png").is_file() && plots.join("precision.png").is_file());
+
+    let (ok, out, _) = samosa(&[
+        "eval",
+        "score",
+        "--dataset",
+        "otb",
+        "--root",
+        otb().to_str().unwrap(),
+        "--results",
+        &res,
+        "--protocol",
+        "antiuav",
+        "--split",
+        "nonlinear",
+    ]);
+    assert!(ok);
+    assert!(
+        out.contains("1 of 2 videos, split nonlinear")
+            && out.contains("| GT | 100.00 | 100.00 | 95.24 |"),
+        "{out}"
+    );
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn split_and_errors() {
+    let (ok, out, _) = samosa(&[
+        "eval",
+        "split",
+        "--dataset",
+        "otb",
+        "--root",
+        otb().to_str().unwrap(),
+        "--list",
+    ]);
+    assert!(ok);
+    assert!(
+        out.contains("Couple\t45.7%\tnonlinear") && out.contains("1 of 2 videos nonlinear"),
+        "{out}"
+    );
+
+    let (ok, _, err) = samosa(&[
+        "eval",
+        "score",
+        "--dataset",
+        "otb",
+        "--root",
+        otb().to_str().unwrap(),
+        "--results",
+        "nodir",
+    ]);
+    assert!(!ok && err.contains("expected NAME=DIR"), "{err}");
+    let (ok, _, err) = samosa(&[
+        "eval",
+        "score",
+        "--dataset",
+        "vot",
+        "--root",
+        ".",
+        "--results",
+        "a=b",
+    ]);
+    assert!(
+        !ok && err.contains("unknown dataset format") && err.contains("lasot"),
+        "{err}"
+    );
+    let (ok, _, err) = samosa(&[
+        "eval",
+        "score",
+        "--dataset",
+        "otb",
+        "--root",
+        otb().to_str().unwrap(),
+        "--results",
+        "a=/nonexistent/x",
+    ]);
+    assert!(
+        !ok && err.contains("result folder of a does not exist"),
+        "{err}"
+    );
+    let dir = gt_results("missing");
+    std::fs::remove_file(dir.join("gt/Couple.txt")).unwrap();
+    let res = format!("GT={}", dir.join("gt").display());
+    let (ok, _, err) = samosa(&[
+        "eval",
+        "score",
+        "--dataset",
+        "otb",
+        "--root",
+        otb().to_str().unwrap(),
+        "--results",
+        &res,
+    ]);
+    assert!(
+        !ok && err.contains("no result for sequence \"Couple\""),
+        "{err}"
+    );
+    std::fs::remove_dir_all(dir).ok();
+}
