@@ -1,0 +1,255 @@
+//! Weights files: our `.safetensors` (tensors + metadata saying how to use
+//! them) and the SAMOSA authors' PyTorch `.pth` state dict, loaded as published.
+//!
+//! Metadata keys: `format` (= `samosa-mp/1`), `kind`, `context`, `layers`,
+//! `hidden`, `normalization`, and free-form provenance (`training_data`,
+//! `commit`, `settings`, `validation`, ...).
+
+use crate::config::{ModelConfig, ModelKind};
+use crate::net::Net;
+use crate::state::Normalization;
+use candle_core::{DType, Device, Tensor};
+use candle_nn::VarBuilder;
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+pub const FORMAT: &str = "samosa-mp/1";
+
+#[derive(Debug, thiserror::Error)]
+pub enum WeightsError {
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: not a valid weights file: {msg}")]
+    Format { path: PathBuf, msg: String },
+    #[error("{path}: metadata key '{key}': {msg}")]
+    Metadata {
+        path: PathBuf,
+        key: String,
+        msg: String,
+    },
+    #[error("{path}: tensors do not fit a {config}: {msg}")]
+    Shape {
+        path: PathBuf,
+        config: String,
+        msg: String,
+    },
+    #[error("{path}: cannot write: {msg}")]
+    Write { path: PathBuf, msg: String },
+}
+
+/// A learned predictor ready to run: its configuration, network and metadata.
+#[derive(Debug, Clone)]
+pub struct LearnedModel {
+    pub config: ModelConfig,
+    pub net: Net,
+    pub metadata: BTreeMap<String, String>,
+}
+
+fn describe(cfg: &ModelConfig) -> String {
+    format!(
+        "{} (k={}, layers={}, hidden={})",
+        cfg.kind, cfg.context, cfg.layers, cfg.hidden
+    )
+}
+
+/// Builds the network from named tensors, checking every shape.
+pub fn net_from_tensors(
+    path: &Path,
+    config: &ModelConfig,
+    tensors: HashMap<String, Tensor>,
+) -> Result<Net, WeightsError> {
+    let shape_err = |msg: String| WeightsError::Shape {
+        path: path.into(),
+        config: describe(config),
+        msg,
+    };
+    let tensors: HashMap<String, Tensor> = tensors
+        .into_iter()
+        .map(|(k, t)| Ok((k, t.to_dtype(DType::F32)?)))
+        .collect::<candle_core::Result<_>>()
+        .map_err(|e| shape_err(e.to_string()))?;
+    let names: Vec<String> = tensors.keys().cloned().collect();
+    let vb = VarBuilder::from_tensors(tensors, DType::F32, &Device::Cpu);
+    let net = Net::new(config, vb).map_err(|e| shape_err(e.to_string()))?;
+    let expected = expected_names(config);
+    let extra: Vec<&String> = names.iter().filter(|n| !expected.contains(n)).collect();
+    if !extra.is_empty() {
+        return Err(shape_err(format!("unexpected tensors {extra:?}")));
+    }
+    Ok(net)
+}
+
+fn expected_names(cfg: &ModelConfig) -> Vec<String> {
+    crate::net::parameter_specs(cfg)
+        .into_iter()
+        .map(|p| p.name)
+        .collect()
+}
+
+/// Loads `.safetensors` (ours) or `.pth`/`.pt` (the authors' LSTM, with their
+/// configuration: 4 layers, hidden 64, k = 5, translation-only normalization).
+pub fn load(path: &Path) -> Result<LearnedModel, WeightsError> {
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("pth") | Some("pt") => load_authors_pth(path),
+        _ => load_safetensors(path),
+    }
+}
+
+/// The authors' published state dict. Its 16 LSTM tensors are views into one
+/// cuDNN flat storage at different offsets; candle's pickle reader applies each
+/// view's storage offset (contiguous views only, which these are).
+pub fn load_authors_pth(path: &Path) -> Result<LearnedModel, WeightsError> {
+    if !path.is_file() {
+        return Err(WeightsError::Io {
+            path: path.into(),
+            source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+        });
+    }
+    let tensors = candle_core::pickle::read_all(path).map_err(|e| WeightsError::Format {
+        path: path.into(),
+        msg: format!("PyTorch checkpoint: {e}"),
+    })?;
+    let tensors: HashMap<String, Tensor> = tensors.into_iter().collect();
+    let config = ModelConfig::authors_lstm();
+    let net = net_from_tensors(path, &config, tensors)?;
+    let mut metadata = BTreeMap::new();
+    metadata.insert(
+        "source".into(),
+        "SAMOSA authors' published MP weights (PyTorch)".into(),
+    );
+    Ok(LearnedModel {
+        config,
+        net,
+        metadata,
+    })
+}
+
+fn meta_value<'a>(
+    path: &Path,
+    meta: &'a HashMap<String, String>,
+    key: &str,
+) -> Result<&'a str, WeightsError> {
+    meta.get(key)
+        .map(|s| s.as_str())
+        .ok_or_else(|| WeightsError::Metadata {
+            path: path.into(),
+            key: key.into(),
+            msg: "missing (not a samosa-mp weights file?)".into(),
+        })
+}
+
+fn meta_parse<T: std::str::FromStr>(
+    path: &Path,
+    meta: &HashMap<String, String>,
+    key: &str,
+) -> Result<T, WeightsError>
+where
+    T::Err: std::fmt::Display,
+{
+    let v = meta_value(path, meta, key)?;
+    v.parse::<T>().map_err(|e| WeightsError::Metadata {
+        path: path.into(),
+        key: key.into(),
+        msg: format!("cannot parse '{v}': {e}"),
+    })
+}
+
+pub fn load_safetensors(path: &Path) -> Result<LearnedModel, WeightsError> {
+    let bytes = std::fs::read(path).map_err(|e| WeightsError::Io {
+        path: path.into(),
+        source: e,
+    })?;
+    let (_, header) =
+        safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| WeightsError::Format {
+            path: path.into(),
+            msg: format!("safetensors header: {e}"),
+        })?;
+    let meta = header.metadata().clone().unwrap_or_default();
+    let format = meta_value(path, &meta, "format")?;
+    if format != FORMAT {
+        return Err(WeightsError::Metadata {
+            path: path.into(),
+            key: "format".into(),
+            msg: format!("expected '{FORMAT}', found '{format}'"),
+        });
+    }
+    let config = ModelConfig {
+        kind: meta_parse(path, &meta, "kind")?,
+        context: meta_parse(path, &meta, "context")?,
+        layers: meta_parse(path, &meta, "layers")?,
+        hidden: meta_parse(path, &meta, "hidden")?,
+        normalization: meta_parse::<Normalization>(path, &meta, "normalization")?,
+    };
+    if config.context == 0
+        || config.hidden == 0
+        || (config.kind == ModelKind::Lstm && config.layers == 0)
+    {
+        return Err(WeightsError::Metadata {
+            path: path.into(),
+            key: "context/layers/hidden".into(),
+            msg: "must be positive".into(),
+        });
+    }
+    let tensors = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu).map_err(|e| {
+        WeightsError::Format {
+            path: path.into(),
+            msg: e.to_string(),
+        }
+    })?;
+    let net = net_from_tensors(path, &config, tensors)?;
+    Ok(LearnedModel {
+        config,
+        net,
+        metadata: meta.into_iter().collect(),
+    })
+}
+
+/// Writes tensors with the configuration and `extra` metadata.
+pub fn save_safetensors(
+    path: &Path,
+    config: &ModelConfig,
+    tensors: &BTreeMap<String, Tensor>,
+    extra: &BTreeMap<String, String>,
+) -> Result<(), WeightsError> {
+    let mut meta: HashMap<String, String> =
+        extra.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    meta.insert("format".into(), FORMAT.into());
+    meta.insert("kind".into(), config.kind.to_string());
+    meta.insert("context".into(), config.context.to_string());
+    meta.insert("layers".into(), config.layers.to_string());
+    meta.insert("hidden".into(), config.hidden.to_string());
+    meta.insert("normalization".into(), config.normalization.to_string());
+    let tensors: Vec<(String, Tensor)> = tensors
+        .iter()
+        .map(|(k, t)| Ok((k.clone(), t.to_dtype(DType::F32)?.contiguous()?)))
+        .collect::<candle_core::Result<_>>()
+        .map_err(|e| WeightsError::Write {
+            path: path.into(),
+            msg: e.to_string(),
+        })?;
+    // Write to a temporary name and rename, so an interrupted run never leaves a torn file.
+    let tmp = path.with_extension("safetensors.tmp");
+    safetensors::serialize_to_file(tensors, Some(meta), &tmp).map_err(|e| WeightsError::Write {
+        path: path.into(),
+        msg: e.to_string(),
+    })?;
+    std::fs::rename(&tmp, path).map_err(|e| WeightsError::Write {
+        path: path.into(),
+        msg: e.to_string(),
+    })
+}
+
+/// The tensors of a `.safetensors` file, by name.
+pub fn load_tensors(path: &Path) -> Result<HashMap<String, Tensor>, WeightsError> {
+    let bytes = std::fs::read(path).map_err(|e| WeightsError::Io {
+        path: path.into(),
+        source: e,
+    })?;
+    candle_core::safetensors::load_buffer(&bytes, &Device::Cpu).map_err(|e| WeightsError::Format {
+        path: path.into(),
+        msg: e.to_string(),
+    })
+}
