@@ -11,6 +11,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args as ClapArgs, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use samosa_datasets::{load_dataset, DatasetFormat};
+use samosa_eval::nonlinear::frame_indicators;
 use samosa_eval::score::{score_tracker, select, ScoreOptions};
 use samosa_eval::{nonlinear_frame_share, plots, report, NonlinearThresholds, Protocol, Split};
 
@@ -188,12 +189,32 @@ fn split(a: SplitArgs) -> Result<()> {
         }
     }
     let mean = shares.iter().map(|(_, f)| f).sum::<f64>() / shares.len().max(1) as f64;
+    // Which indicator fires, over all frames with a defined acceleration.
+    let (mut defined, mut acc, mut angle, mut jerk) = (0usize, 0usize, 0usize, 0usize);
+    for s in &seqs {
+        for i in frame_indicators(&s.boxes, &s.visible)
+            .iter()
+            .filter(|i| i.acceleration.is_some())
+        {
+            defined += 1;
+            acc += usize::from(i.acceleration.is_some_and(|a| a > th.acceleration));
+            angle += usize::from(i.angle.is_some_and(|a| a > th.angle));
+            jerk += usize::from(i.jerk.is_some_and(|j| j > th.jerk));
+        }
+    }
+    let pct = |n: usize| 100.0 * n as f64 / defined.max(1) as f64;
     println!(
         "{}: {nonlinear} of {} videos nonlinear ({:.1}%); mean nonlinear-frame share {:.1}%",
         a.data.dataset,
         seqs.len(),
         100.0 * nonlinear as f64 / seqs.len().max(1) as f64,
         100.0 * mean
+    );
+    println!(
+        "frames over a threshold: acceleration {:.1}%, angle deviation {:.1}%, jerk {:.1}% (of {defined} frames)",
+        pct(acc),
+        pct(angle),
+        pct(jerk)
     );
     Ok(())
 }

@@ -5,7 +5,7 @@
 //! | [`DatasetFormat`] | `FromStr` | layout under `root` |
 //! |---|---|---|
 //! | `Lasot` | `lasot`, `lasot-ext` | `<class>/<seq>/{groundtruth.txt, full_occlusion.txt, out_of_view.txt, img/}`, or the annotation-only `<seq>.txt` + `absent/<seq>.txt` |
-//! | `LasotTest` | `lasot-test` | as `Lasot`, restricted to the names in `root/testing_set.txt` |
+//! | `LasotTest` | `lasot-test` | as `Lasot`, restricted to `root/testing_set.txt` or else the built-in 280-sequence test list |
 //! | `AntiUav410` | `antiuav410` | `<seq>.txt` (`x,y,w,h`, `0,0,0,0` = absent) + optional `att/<seq>.txt` |
 //! | `AntiUavJson` | `antiuav-json`, `antiuav-ir` | `<seq>/IR_label.json` (`exist`, `gt_rect`), Anti-UAV300/600/410 thermal |
 //! | `AntiUavJsonRgb` | `antiuav-json-rgb`, `antiuav-rgb` | `<seq>/RGB_label.json`, Anti-UAV300 visible |
@@ -34,6 +34,7 @@ use std::str::FromStr;
 
 pub use error::DatasetError;
 pub use frames::list_images;
+pub use lasot::LASOT_TEST_SEQUENCES;
 pub use sequence::Sequence;
 
 /// Which benchmark layout to read.
@@ -109,14 +110,25 @@ pub fn load_dataset(format: DatasetFormat, root: &Path) -> Result<Vec<Sequence>,
         DatasetFormat::Lasot => lasot::load(root, None)?,
         DatasetFormat::LasotTest => {
             let list = root.join("testing_set.txt");
-            let names = text::read_text(&list)?;
-            let names: Vec<String> = names
-                .lines()
-                .map(str::trim)
-                .filter(|l| !l.is_empty())
-                .map(String::from)
-                .collect();
-            lasot::load(root, Some((&list, &names)))?
+            let names: Vec<String> = if list.is_file() {
+                text::read_text(&list)?
+                    .lines()
+                    .map(str::trim)
+                    .filter(|l| !l.is_empty())
+                    .map(String::from)
+                    .collect()
+            } else {
+                lasot::LASOT_TEST_SEQUENCES
+                    .iter()
+                    .map(|s| s.to_string())
+                    .collect()
+            };
+            let source = if list.is_file() {
+                list
+            } else {
+                root.join("(built-in LaSOT test list)")
+            };
+            lasot::load(root, Some((&source, &names)))?
         }
         DatasetFormat::AntiUav410 => antiuav::load_txt(root)?,
         DatasetFormat::AntiUavJson => antiuav::load_json(root, antiuav::Modality::Infrared)?,

@@ -109,3 +109,25 @@ fn otb_folders_with_images() {
     let one = load_dataset(DatasetFormat::Otb, &data("sequences/otb/Couple")).unwrap();
     assert_eq!((one.len(), one[0].len()), (1, 140));
 }
+
+#[test]
+fn lasot_test_list_is_disjoint_from_the_shared_train_split() {
+    use samosa_datasets::LASOT_TEST_SEQUENCES;
+    let train = load_dataset(DatasetFormat::Lasot, &data("trajectories/lasot-train")).unwrap();
+    assert!(train
+        .iter()
+        .all(|s| !LASOT_TEST_SEQUENCES.contains(&s.name.as_str())));
+    let classes: std::collections::BTreeSet<&str> = LASOT_TEST_SEQUENCES
+        .iter()
+        .map(|n| n.rsplit_once('-').unwrap().0)
+        .collect();
+    assert_eq!(classes.len(), 70);
+    // Without testing_set.txt, lasot-test asks for the built-in list.
+    let e = load_dataset(DatasetFormat::LasotTest, &data("trajectories/lasot-train"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("built-in LaSOT test list") && e.contains("airplane-1"),
+        "{e}"
+    );
+}
