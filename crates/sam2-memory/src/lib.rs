@@ -1,1 +1,35 @@
-//! sam2-memory (work in progress).
+//! The memory path of SAM 2.1 (Ravi et al., "SAM 2: Segment Anything in Images and
+//! Videos", 2024) in candle: the memory encoder, the memory attention with 2-D axial
+//! RoPE, object pointers and temporal encodings.
+//!
+//! Mirrors `sam2/modeling/{memory_encoder,memory_attention,sam2_base}.py` and
+//! `sam2/modeling/sam/transformer.py::RoPEAttention` of the official `sam2` 1.1.0
+//! package. VarBuilder paths are the official state-dict keys: build
+//! [`MemoryEncoder`] from `vb.pp("memory_encoder")`, [`MemoryAttention`] from
+//! `vb.pp("memory_attention")` and [`MemoryParams`] from the root.
+//!
+//! One tracked frame uses them as the reference's `_track_step` does:
+//! 1. [`MemoryParams::condition_on_memory`] conditions the frame's 64² features on
+//!    the memories and pointers the tracker policy chose (or adds `no_mem_embed` on
+//!    the prompted frame);
+//! 2. the mask decoder runs on the result; [`MemoryParams::object_pointer`] turns the
+//!    chosen output token into the frame's object pointer;
+//! 3. [`MemoryParams::encode_new_memory`] encodes the chosen mask with the frame's
+//!    (unconditioned) features into the frame's memory.
+
+pub mod config;
+pub mod depthwise;
+pub mod error;
+pub mod memory_attention;
+pub mod memory_bank;
+pub mod memory_encoder;
+pub mod rope;
+
+pub use config::{
+    Activation, FuserConfig, MaskDownSamplerConfig, MemoryAttentionConfig,
+    MemoryAttentionLayerConfig, MemoryConfig, MemoryEncoderConfig, RoPEAttentionConfig,
+};
+pub use error::{MemoryError, Result};
+pub use memory_attention::{MemoryAttention, MemoryAttentionLayer, RoPEAttention};
+pub use memory_bank::{get_1d_sine_pe, MemoryInputs, MemoryParams, ObjectPointer, SpatialMemory};
+pub use memory_encoder::{MemoryEncoder, MemoryEncoderOutput};

@@ -1,0 +1,103 @@
+//! Memory attention and memory encoder wall time on CPU, seeded weights, SAM 2.1
+//! tiny at 1024² (64² features).
+//!
+//! `RAYON_NUM_THREADS=2 cargo bench -p sam2-memory --bench memory`
+//! Environment: `MEMORY_BENCH_ITERS` (default 3), `MEMORY_BENCH_CHUNK` (queries per
+//! attention block, default the config's). Compare with
+//! `tools/bench_reference_memory.py` on the same machine in the same session.
+
+use candle_core::{Device, Tensor};
+use hiera::{PositionEmbeddingSine, PositionEmbeddingSineConfig};
+use sam2_memory::{
+    MemoryAttention, MemoryAttentionConfig, MemoryConfig, MemoryEncoder, MemoryEncoderConfig,
+    MemoryParams, ObjectPointer, SpatialMemory,
+};
+use sam2_testkit::{seeded_input, seeded_var_builder};
+use std::time::Instant;
+
+fn env_or<T: std::str::FromStr>(key: &str, default: T) -> T {
+    std::env::var(key)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+fn time<T>(label: &str, iters: usize, mut f: impl FnMut() -> T) {
+    let t = Instant::now();
+    f();
+    let warm = t.elapsed().as_secs_f64();
+    let mut times: Vec<f64> = (0..iters)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    println!(
+        "{label}: median {:.3} s, min {:.3} s, max {:.3} s over {iters} runs (warm-up {warm:.3} s)",
+        times[iters / 2],
+        times[0],
+        times[iters - 1]
+    );
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let iters: usize = env_or("MEMORY_BENCH_ITERS", 3);
+    let dev = Device::Cpu;
+    let vb = seeded_var_builder(1, &dev);
+    let mut cfg = MemoryAttentionConfig::default();
+    cfg.query_chunk = env_or("MEMORY_BENCH_CHUNK", cfg.query_chunk);
+    let attn = MemoryAttention::new(&cfg, vb.pp("memory_attention"))?;
+    let params = MemoryParams::new(&MemoryConfig::default(), vb.clone())?;
+    let encoder = MemoryEncoder::new(&MemoryEncoderConfig::default(), vb.pp("memory_encoder"))?;
+    let feat = seeded_input(1, "feat", &[1, 256, 64, 64], &dev)?;
+    let pos = PositionEmbeddingSine::new(&PositionEmbeddingSineConfig::new(256))?.forward(&feat)?;
+    let mem_pos = PositionEmbeddingSine::new(&PositionEmbeddingSineConfig::new(64))?
+        .encoding(64, 64, &dev)?;
+    let mems: Vec<SpatialMemory> = (0..7)
+        .map(|t| {
+            Ok(SpatialMemory {
+                features: seeded_input(1, &format!("mem.{t}"), &[1, 64, 64, 64], &dev)?,
+                pos_enc: mem_pos.clone(),
+                t_pos: t,
+            })
+        })
+        .collect::<candle_core::Result<_>>()?;
+    let ptrs: Vec<ObjectPointer> = (0..16)
+        .map(|d| {
+            Ok(ObjectPointer {
+                pointer: seeded_input(1, &format!("ptr.{d}"), &[1, 256], &dev)?,
+                frame_distance: if d == 0 { 20 } else { d },
+            })
+        })
+        .collect::<candle_core::Result<_>>()?;
+    println!(
+        "sam2.1 tiny memory path, {} threads, query chunk {}",
+        candle_core::utils::get_num_threads(),
+        cfg.query_chunk
+    );
+    let run = |m: &[SpatialMemory], p: &[ObjectPointer]| -> Tensor {
+        params
+            .condition_on_memory(&attn, &feat, &pos, false, m, p, None)
+            .unwrap()
+    };
+    time(
+        "memory attention, 1 memory + 1 pointer (4,100 tokens)",
+        iters,
+        || run(&mems[..1], &ptrs[..1]),
+    );
+    time(
+        "memory attention, full bank 7 memories + 16 pointers (28,736 tokens)",
+        iters,
+        || run(&mems, &ptrs),
+    );
+    let logits = seeded_input(1, "mask", &[1, 1, 1024, 1024], &dev)?;
+    let score = Tensor::new(&[[1f32]], &dev)?;
+    time("memory encoder (incl. mask preprocessing)", iters, || {
+        params
+            .encode_new_memory(&encoder, &feat, &logits, &score, false)
+            .unwrap()
+    });
+    Ok(())
+}

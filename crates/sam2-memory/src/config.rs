@@ -1,0 +1,262 @@
+//! Configuration of the memory path, with the SAM 2.1 values as defaults.
+//!
+//! The four official SAM 2.1 presets (`configs/sam2.1/sam2.1_hiera_{t,s,b+,l}.yaml`)
+//! share every value here, so `Default` is the configuration of all of them.
+
+use serde::{Deserialize, Serialize};
+
+/// `sam2.modeling.sam.transformer.RoPEAttention` constructor arguments.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RoPEAttentionConfig {
+    pub embedding_dim: usize,
+    pub num_heads: usize,
+    pub downsample_rate: usize,
+    /// Input dimension of keys and values (`None`: `embedding_dim`).
+    #[serde(default)]
+    pub kv_in_dim: Option<usize>,
+    pub rope_theta: f64,
+    /// `[end_x, end_y]` of the grid the RoPE tables are built for (stride-16 features of 1024²).
+    pub feat_sizes: [usize; 2],
+    /// Repeat the query's RoPE table along the keys (cross-attention to several memory frames).
+    #[serde(default)]
+    pub rope_k_repeat: bool,
+}
+
+impl RoPEAttentionConfig {
+    /// SAM 2.1 self-attention: 256-d, 1 head, θ = 10⁴, 64×64.
+    pub fn sam21_self_attention() -> Self {
+        Self {
+            embedding_dim: 256,
+            num_heads: 1,
+            downsample_rate: 1,
+            kv_in_dim: None,
+            rope_theta: 10_000.0,
+            feat_sizes: [64, 64],
+            rope_k_repeat: false,
+        }
+    }
+
+    /// SAM 2.1 cross-attention to memories: as self-attention, with 64-d keys/values
+    /// and `rope_k_repeat`.
+    pub fn sam21_cross_attention() -> Self {
+        Self {
+            kv_in_dim: Some(64),
+            rope_k_repeat: true,
+            ..Self::sam21_self_attention()
+        }
+    }
+}
+
+/// Activation of the memory-attention MLP (`sam2_utils.get_activation_fn`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Activation {
+    Relu,
+    Gelu,
+}
+
+impl From<Activation> for sam2_decoder::nn::Act {
+    fn from(a: Activation) -> Self {
+        match a {
+            Activation::Relu => sam2_decoder::nn::Act::Relu,
+            Activation::Gelu => sam2_decoder::nn::Act::Gelu,
+        }
+    }
+}
+
+/// `sam2.modeling.memory_attention.MemoryAttentionLayer` constructor arguments
+/// (dropout is not configurable: inference only).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MemoryAttentionLayerConfig {
+    pub d_model: usize,
+    pub dim_feedforward: usize,
+    pub activation: Activation,
+    /// Add the query position encoding to self-attention queries and keys.
+    pub pos_enc_at_attn: bool,
+    /// Add the memory position encoding to cross-attention keys.
+    pub pos_enc_at_cross_attn_keys: bool,
+    /// Add the query position encoding to cross-attention queries.
+    pub pos_enc_at_cross_attn_queries: bool,
+    pub self_attention: RoPEAttentionConfig,
+    pub cross_attention: RoPEAttentionConfig,
+}
+
+impl Default for MemoryAttentionLayerConfig {
+    fn default() -> Self {
+        Self {
+            d_model: 256,
+            dim_feedforward: 2048,
+            activation: Activation::Relu,
+            pos_enc_at_attn: false,
+            pos_enc_at_cross_attn_keys: true,
+            pos_enc_at_cross_attn_queries: false,
+            self_attention: RoPEAttentionConfig::sam21_self_attention(),
+            cross_attention: RoPEAttentionConfig::sam21_cross_attention(),
+        }
+    }
+}
+
+/// `sam2.modeling.memory_attention.MemoryAttention` constructor arguments.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MemoryAttentionConfig {
+    pub d_model: usize,
+    /// Add `0.1 ·` the query position encoding to the input.
+    pub pos_enc_at_input: bool,
+    pub num_layers: usize,
+    pub layer: MemoryAttentionLayerConfig,
+    /// Queries per attention block in the cross-attention (a performance knob, not in
+    /// the reference: results do not depend on it beyond float rounding).
+    #[serde(default = "default_query_chunk")]
+    pub query_chunk: usize,
+}
+
+fn default_query_chunk() -> usize {
+    1024
+}
+
+impl Default for MemoryAttentionConfig {
+    fn default() -> Self {
+        Self {
+            d_model: 256,
+            pos_enc_at_input: true,
+            num_layers: 4,
+            layer: MemoryAttentionLayerConfig::default(),
+            query_chunk: default_query_chunk(),
+        }
+    }
+}
+
+/// `sam2.modeling.memory_encoder.MaskDownSampler` constructor arguments.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MaskDownSamplerConfig {
+    pub embed_dim: usize,
+    pub kernel_size: usize,
+    pub stride: usize,
+    pub padding: usize,
+    pub total_stride: usize,
+}
+
+impl Default for MaskDownSamplerConfig {
+    fn default() -> Self {
+        Self {
+            embed_dim: 256,
+            kernel_size: 3,
+            stride: 2,
+            padding: 1,
+            total_stride: 16,
+        }
+    }
+}
+
+/// `sam2.modeling.memory_encoder.Fuser` of `CXBlock`s.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FuserConfig {
+    pub dim: usize,
+    pub num_layers: usize,
+    /// Depthwise kernel size (odd; padding is `kernel_size / 2`).
+    pub kernel_size: usize,
+    /// Whether the blocks have a layer-scale `gamma` (`layer_scale_init_value > 0`).
+    pub layer_scale: bool,
+}
+
+impl Default for FuserConfig {
+    fn default() -> Self {
+        Self {
+            dim: 256,
+            num_layers: 2,
+            kernel_size: 7,
+            layer_scale: true,
+        }
+    }
+}
+
+/// `sam2.modeling.memory_encoder.MemoryEncoder` constructor arguments.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MemoryEncoderConfig {
+    /// Channels of the pixel features (`hidden_dim`).
+    pub in_dim: usize,
+    /// Channels of a memory (`mem_dim`).
+    pub out_dim: usize,
+    pub mask_downsampler: MaskDownSamplerConfig,
+    pub fuser: FuserConfig,
+    pub position_encoding: hiera::PositionEmbeddingSineConfig,
+}
+
+impl Default for MemoryEncoderConfig {
+    fn default() -> Self {
+        Self {
+            in_dim: 256,
+            out_dim: 64,
+            mask_downsampler: MaskDownSamplerConfig::default(),
+            fuser: FuserConfig::default(),
+            position_encoding: hiera::PositionEmbeddingSineConfig::new(64),
+        }
+    }
+}
+
+/// The `SAM2Base` settings of the memory path (the SAM 2.1 config values, plus
+/// `binarize_mask_from_pts_for_mem_enc`, which `build_sam2_video_predictor` turns on).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MemoryConfig {
+    /// Channels of the image features, of object pointers and of SAM tokens.
+    pub hidden_dim: usize,
+    /// Channels of a memory (the memory encoder's `out_dim`).
+    pub mem_dim: usize,
+    /// Memories a frame can attend to: the prompted frame plus `num_maskmem − 1` others.
+    pub num_maskmem: usize,
+    /// At most this many object pointers in the memory attention; with the number of
+    /// frames it also normalizes the pointers' temporal encoding.
+    pub max_obj_ptrs_in_encoder: usize,
+    pub sigmoid_scale_for_mem_enc: f64,
+    pub sigmoid_bias_for_mem_enc: f64,
+    /// Encode masks of prompted frames binarized (`logits > 0`) rather than through a sigmoid.
+    pub binarize_mask_from_pts_for_mem_enc: bool,
+    /// On the prompted frame, add `no_mem_embed` to the features instead of running
+    /// the memory attention.
+    pub directly_add_no_mem_embed: bool,
+    /// Add `no_obj_embed_spatial` to the memory of a frame where the object is absent.
+    pub no_obj_embed_spatial: bool,
+    /// Object pointers are `no_obj_ptr` exactly when the object is absent.
+    pub fixed_no_obj_ptr: bool,
+    /// Mix `no_obj_ptr` in by the object-score probability instead of its sign.
+    pub soft_no_obj_ptr: bool,
+    pub add_tpos_enc_to_obj_ptrs: bool,
+    /// Project the pointers' temporal encoding (`obj_ptr_tpos_proj`, 256 → 64).
+    pub proj_tpos_enc_in_obj_ptrs: bool,
+    /// Signed (rather than absolute) frame distance in the pointers' temporal encoding.
+    pub use_signed_tpos_enc_to_obj_ptrs: bool,
+    /// Drop pointers of prompted frames later than the current frame.
+    pub only_obj_ptrs_in_the_past_for_eval: bool,
+    /// `obj_ptr_proj` is a 3-layer MLP (rather than one linear layer).
+    pub use_mlp_for_obj_ptr_proj: bool,
+}
+
+impl Default for MemoryConfig {
+    fn default() -> Self {
+        Self {
+            hidden_dim: 256,
+            mem_dim: 64,
+            num_maskmem: 7,
+            max_obj_ptrs_in_encoder: 16,
+            sigmoid_scale_for_mem_enc: 20.0,
+            sigmoid_bias_for_mem_enc: -10.0,
+            binarize_mask_from_pts_for_mem_enc: true,
+            directly_add_no_mem_embed: true,
+            no_obj_embed_spatial: true,
+            fixed_no_obj_ptr: true,
+            soft_no_obj_ptr: false,
+            add_tpos_enc_to_obj_ptrs: true,
+            proj_tpos_enc_in_obj_ptrs: true,
+            use_signed_tpos_enc_to_obj_ptrs: true,
+            only_obj_ptrs_in_the_past_for_eval: true,
+            use_mlp_for_obj_ptr_proj: true,
+        }
+    }
+}
