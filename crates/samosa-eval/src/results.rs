@@ -274,3 +274,78 @@ pub fn pending<'a>(
         .map(|(_, s)| s)
         .collect()
 }
+
+/// What [`run_pending`] did.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct RunSummary {
+    /// Sequences tracked and written in this call.
+    pub written: Vec<String>,
+    /// Sequences of this shard skipped because their result was complete.
+    pub skipped: usize,
+}
+
+/// Why [`run_pending`] stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError<E: std::error::Error + 'static> {
+    #[error("tracking {sequence}: {source}")]
+    Track {
+        sequence: String,
+        #[source]
+        source: E,
+    },
+    #[error("{sequence}: the tracker returned {found} boxes for {expected} frames")]
+    Length {
+        sequence: String,
+        expected: usize,
+        found: usize,
+    },
+    #[error(transparent)]
+    Result(#[from] ResultError),
+}
+
+/// The loop of `samosa eval run`: for every sequence of `shard` without a
+/// complete result in `dir`, calls `track` and writes its boxes atomically;
+/// `on_done(k, n, name)` reports progress (k of the n pending sequences).
+/// Stops at the first error; results written before it stay, so calling
+/// again resumes.
+pub fn run_pending<E, F, P>(
+    seqs: &[Sequence],
+    dir: &Path,
+    format: ResultFormat,
+    shard: Shard,
+    mut track: F,
+    mut on_done: P,
+) -> Result<RunSummary, RunError<E>>
+where
+    E: std::error::Error + 'static,
+    F: FnMut(&Sequence) -> Result<Vec<BBox>, E>,
+    P: FnMut(usize, usize, &str),
+{
+    let todo = pending(seqs, dir, format, shard);
+    let in_shard = seqs
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| shard.contains(*k))
+        .count();
+    let mut summary = RunSummary {
+        written: Vec::new(),
+        skipped: in_shard - todo.len(),
+    };
+    for (k, s) in todo.iter().enumerate() {
+        let boxes = track(s).map_err(|source| RunError::Track {
+            sequence: s.name.clone(),
+            source,
+        })?;
+        if boxes.len() != s.num_frames() {
+            return Err(RunError::Length {
+                sequence: s.name.clone(),
+                expected: s.num_frames(),
+                found: boxes.len(),
+            });
+        }
+        write_result(dir, &s.name, &boxes, format)?;
+        summary.written.push(s.name.clone());
+        on_done(k + 1, todo.len(), &s.name);
+    }
+    Ok(summary)
+}

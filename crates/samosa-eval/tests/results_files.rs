@@ -152,3 +152,71 @@ fn trackingnet_submission_zip() {
         .to_string();
     assert!(e.contains("t2: 0 boxes for 1 frames"), "{e}");
 }
+
+#[derive(Debug, thiserror::Error)]
+#[error("simulated failure")]
+struct Failure;
+
+/// The run loop with a stand-in tracking function (it returns the ground
+/// truth, or fails on request): a killed run resumes where it stopped.
+#[test]
+fn run_pending_resumes_after_a_failure() {
+    use samosa_eval::results::{run_pending, RunError};
+    let t = tempfile::tempdir().unwrap();
+    let seqs: Vec<Sequence> = (0..5).map(|i| seq(&format!("s{i}"), 2 + i)).collect();
+    let mut calls = Vec::new();
+    let err = run_pending(
+        &seqs,
+        t.path(),
+        ResultFormat::Txt,
+        Shard::ALL,
+        |s: &Sequence| {
+            calls.push(s.name.clone());
+            if s.name == "s2" {
+                Err(Failure)
+            } else {
+                Ok(s.boxes.clone())
+            }
+        },
+        |_, _, _| {},
+    )
+    .unwrap_err();
+    assert!(
+        matches!(&err, RunError::Track { sequence, .. } if sequence == "s2"),
+        "{err}"
+    );
+    assert_eq!(calls, ["s0", "s1", "s2"]);
+    let mut progress = Vec::new();
+    let done = run_pending(
+        &seqs,
+        t.path(),
+        ResultFormat::Txt,
+        Shard::ALL,
+        |s: &Sequence| Ok::<_, Failure>(s.boxes.clone()),
+        |k, n, name| progress.push(format!("{k}/{n} {name}")),
+    )
+    .unwrap();
+    assert_eq!(done.written, ["s2", "s3", "s4"]);
+    assert_eq!(done.skipped, 2);
+    assert_eq!(progress, ["1/3 s2", "2/3 s3", "3/3 s4"]);
+    for s in &seqs {
+        assert_eq!(read_result(t.path(), &s.name).unwrap(), s.boxes);
+    }
+    // a tracker returning the wrong number of boxes writes nothing
+    let u = tempfile::tempdir().unwrap();
+    let e = run_pending(
+        &seqs[..1],
+        u.path(),
+        ResultFormat::Txt,
+        Shard::ALL,
+        |_| Ok::<_, Failure>(vec![]),
+        |_, _, _| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("s0: the tracker returned 0 boxes for 2 frames"),
+        "{e}"
+    );
+    assert!(!is_complete(u.path(), "s0", ResultFormat::Txt, 2));
+}
