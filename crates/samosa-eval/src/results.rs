@@ -141,20 +141,32 @@ pub fn candidate_paths(dir: &Path, name: &str) -> [PathBuf; 3] {
     ]
 }
 
-/// Reads the result of sequence `name` from `dir` (see the module doc for layouts).
+/// `Jogging-1` ↔ `Jogging_1`: pysot and our readers name OTB's two-target
+/// sequences with a dash, pytracking (and the raw results of trackers built on
+/// it) with an underscore.
+fn alternative_name(name: &str) -> Option<String> {
+    let i = name.rfind(['-', '_'])?;
+    let swapped = if name.as_bytes()[i] == b'-' { '_' } else { '-' };
+    Some(format!("{}{swapped}{}", &name[..i], &name[i + 1..]))
+}
+
+/// Reads the result of sequence `name` from `dir` (see the module doc for
+/// layouts; `Jogging-1` is also found as `Jogging_1`).
 pub fn read_result(dir: &Path, name: &str) -> Result<Vec<BBox>, ResultError> {
-    let paths = candidate_paths(dir, name);
-    for p in &paths {
-        if p.is_file() {
-            let text = read(p)?;
-            return if p.extension().is_some_and(|e| e == "json") {
-                parse_json(p, &text)
-            } else {
-                parse_txt(p, &text)
-            };
+    let names = std::iter::once(name.to_string()).chain(alternative_name(name));
+    for n in names {
+        for p in &candidate_paths(dir, &n) {
+            if p.is_file() {
+                let text = read(p)?;
+                return if p.extension().is_some_and(|e| e == "json") {
+                    parse_json(p, &text)
+                } else {
+                    parse_txt(p, &text)
+                };
+            }
         }
     }
-    let tried: Vec<String> = paths
+    let tried: Vec<String> = candidate_paths(dir, name)
         .iter()
         .map(|p| p.strip_prefix(dir).unwrap_or(p).display().to_string())
         .collect();
