@@ -24,12 +24,15 @@
 
 mod error;
 mod folder;
+mod h264;
+mod mp4_source;
 
 use std::path::Path;
 
 pub use error::FrameError;
 pub use folder::{read_image, FolderSource};
 pub use image::RgbImage;
+pub use mp4_source::Mp4Source;
 
 /// One decoded frame.
 #[derive(Debug, Clone)]
@@ -63,6 +66,11 @@ pub trait FrameSource {
 /// Extensions read as MP4 (ISO base media) containers.
 const MP4_EXTENSIONS: [&str; 3] = ["mp4", "m4v", "mov"];
 
+/// Other video extensions, decoded through FFmpeg (with the `ffmpeg` feature).
+const OTHER_VIDEO_EXTENSIONS: [&str; 12] = [
+    "avi", "mkv", "webm", "mpg", "mpeg", "wmv", "flv", "ts", "m2ts", "3gp", "ogv", "mjpeg",
+];
+
 /// Opens `path` as a frame folder when it is a directory, as a video
 /// otherwise: `.mp4`/`.m4v`/`.mov` through [`Mp4Source`], anything else
 /// through FFmpeg when built with the `ffmpeg` feature (else an error naming
@@ -89,16 +97,22 @@ pub fn open_source(path: &Path) -> Result<Box<dyn FrameSource>, FrameError> {
 }
 
 fn open_mp4(path: &Path) -> Result<Box<dyn FrameSource>, FrameError> {
-    Err(FrameError::Unsupported {
-        path: path.to_path_buf(),
-        message: "MP4 decoding is not built yet".into(),
-    })
+    Ok(Box::new(Mp4Source::open(path)?))
 }
 
 fn open_other_video(path: &Path, ext: &str) -> Result<Box<dyn FrameSource>, FrameError> {
-    let _ = ext;
+    if !OTHER_VIDEO_EXTENSIONS.contains(&ext) {
+        return Err(FrameError::Unsupported {
+            path: path.to_path_buf(),
+            message: format!(
+                "neither a folder of frames nor a video file (.{}, .{})",
+                MP4_EXTENSIONS.join(", ."),
+                OTHER_VIDEO_EXTENSIONS.join(", .")
+            ),
+        });
+    }
     Err(FrameError::NeedsFfmpeg {
         path: path.to_path_buf(),
-        what: "this video format".into(),
+        what: format!("a .{ext} video"),
     })
 }
