@@ -10,6 +10,13 @@ use std::hint::black_box;
 use std::path::PathBuf;
 use std::time::Instant;
 
+/// This thread's on-CPU time in ns (Linux `schedstat`), so that figures taken
+/// on a shared machine are not inflated by waiting for a core.
+fn cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
+
 fn bench(p: &mut dyn MotionPredictor, boxes: &[BBox]) {
     // Warm up, then time whole passes until about a second has gone by.
     for b in boxes.iter().take(100) {
@@ -17,6 +24,7 @@ fn bench(p: &mut dyn MotionPredictor, boxes: &[BBox]) {
         black_box(p.predict());
     }
     let mut n = 0usize;
+    let cpu0 = cpu_ns();
     let start = Instant::now();
     while start.elapsed().as_secs_f64() < 1.0 {
         p.reset();
@@ -26,8 +34,15 @@ fn bench(p: &mut dyn MotionPredictor, boxes: &[BBox]) {
         }
         n += boxes.len();
     }
-    let us = start.elapsed().as_secs_f64() * 1e6 / n as f64;
-    println!("{:<28} {:>9.2} µs per observe+predict", p.name(), us);
+    let wall = start.elapsed().as_secs_f64() * 1e6 / n as f64;
+    let cpu = match (cpu0, cpu_ns()) {
+        (Some(a), Some(b)) => format!("{:>9.2} µs on-CPU", (b - a) as f64 / 1e3 / n as f64),
+        _ => String::new(),
+    };
+    println!(
+        "{:<28} {wall:>9.2} µs wall {cpu}  per observe+predict",
+        p.name()
+    );
 }
 
 fn main() {

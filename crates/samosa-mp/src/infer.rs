@@ -9,46 +9,143 @@ use candle_core::{Result, Tensor};
 
 /// `out[o] += Σ_j wt[j·n + o] · x[j]` with `n = out.len()`.
 fn matvec_acc(out: &mut [f32], wt: &[f32], x: &[f32]) {
+    matmat_acc(out, wt, x, 1)
+}
+
+/// `rows` mat-vecs with the same weights: `out[t·n + o] += Σ_j wt[j·n + o] · x[t·m + j]`
+/// with `n = out.len() / rows`, `m = x.len() / rows`. Each block of weight rows
+/// is used for every `t` while it is in L1.
+fn matmat_acc(out: &mut [f32], wt: &[f32], x: &[f32], rows: usize) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
             // SAFETY: the CPU supports the features the function is compiled for.
-            unsafe { matvec_acc_avx2(out, wt, x) };
+            unsafe { matmat_acc_avx2(out, wt, x, rows) };
             return;
         }
     }
-    matvec_acc_portable(out, wt, x)
+    matmat_acc_portable(out, wt, x, rows)
 }
 
-#[inline(always)]
-fn matvec_acc_portable(out: &mut [f32], wt: &[f32], x: &[f32]) {
-    let n = out.len();
-    for (j, &xj) in x.iter().enumerate() {
-        let row = &wt[j * n..(j + 1) * n];
-        for (o, &w) in out.iter_mut().zip(row) {
-            *o += w * xj;
+/// The kernel body, instantiated once portable and once under `avx2,fma`.
+/// Four inputs per pass over an output row, so each load/store of the output
+/// feeds four multiply-adds.
+macro_rules! matmat_acc_body {
+    ($out:ident, $wt:ident, $x:ident, $rows:ident, $fma:expr) => {{
+        let n = $out.len() / $rows;
+        let m = $x.len() / $rows;
+        let mut j = 0;
+        while j + 4 <= m {
+            let w = &$wt[j * n..][..4 * n];
+            let (r0, rest) = w.split_at(n);
+            let (r1, rest) = rest.split_at(n);
+            let (r2, r3) = rest.split_at(n);
+            for t in 0..$rows {
+                let xs = &$x[t * m + j..][..4];
+                let out = &mut $out[t * n..][..n];
+                for o in 0..n {
+                    let mut acc = out[o];
+                    acc = $fma(r0[o], xs[0], acc);
+                    acc = $fma(r1[o], xs[1], acc);
+                    acc = $fma(r2[o], xs[2], acc);
+                    acc = $fma(r3[o], xs[3], acc);
+                    out[o] = acc;
+                }
+            }
+            j += 4;
         }
-    }
+        while j < m {
+            let row = &$wt[j * n..][..n];
+            for t in 0..$rows {
+                let xj = $x[t * m + j];
+                let out = &mut $out[t * n..][..n];
+                for o in 0..n {
+                    out[o] = $fma(row[o], xj, out[o]);
+                }
+            }
+            j += 1;
+        }
+    }};
+}
+
+fn matmat_acc_portable(out: &mut [f32], wt: &[f32], x: &[f32], rows: usize) {
+    matmat_acc_body!(out, wt, x, rows, |w: f32, x: f32, acc: f32| acc + w * x)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn matvec_acc_avx2(out: &mut [f32], wt: &[f32], x: &[f32]) {
-    let n = out.len();
-    for (j, &xj) in x.iter().enumerate() {
-        let row = &wt[j * n..(j + 1) * n];
-        for (o, &w) in out.iter_mut().zip(row) {
-            *o = w.mul_add(xj, *o);
-        }
-    }
+unsafe fn matmat_acc_avx2(out: &mut [f32], wt: &[f32], x: &[f32], rows: usize) {
+    matmat_acc_body!(out, wt, x, rows, |w: f32, x: f32, acc: f32| w
+        .mul_add(x, acc))
 }
 
 fn transposed(t: &Tensor) -> Result<Vec<f32>> {
     t.t()?.contiguous()?.flatten_all()?.to_vec1::<f32>()
 }
 
+/// `exp(x)` for f32 without a libm call, so the gate loop vectorizes:
+/// Cephes' `expf` (range reduction by ln 2, degree-5 polynomial; ~1 ulp),
+/// round-to-nearest by the 1.5·2²³ trick, inputs clamped to [−87, 88].
+#[inline(always)]
+fn fast_exp(x: f32) -> f32 {
+    const MAGIC: f32 = 12_582_912.0; // 1.5 · 2^23
+    let x = x.clamp(-87.0, 88.0);
+    let t = x * std::f32::consts::LOG2_E + MAGIC;
+    let n = t - MAGIC;
+    let r = x - n * 0.693_359_4 + n * 2.121_944_4e-4;
+    let mut p = 1.987_569_1e-4f32;
+    p = p * r + 1.398_199_9e-3;
+    p = p * r + 8.333_452e-3;
+    p = p * r + 4.166_579_6e-2;
+    p = p * r + 1.666_666_5e-1;
+    p = p * r + 5.000_000_1e-1;
+    let y = p * r * r + r + 1.0;
+    let bits = (t.to_bits() as i32 - 0x4B40_0000 + 127) << 23;
+    y * f32::from_bits(bits as u32)
+}
+
+#[inline(always)]
 fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + (-x).exp())
+    1.0 / (1.0 + fast_exp(-x))
+}
+
+#[inline(always)]
+fn tanh(x: f32) -> f32 {
+    2.0 / (1.0 + fast_exp(-2.0 * x)) - 1.0
+}
+
+/// The LSTM cell update from pre-activation `gates` (`[i, f, g, o]`, each `h` long).
+macro_rules! lstm_cell_body {
+    ($gates:ident, $cs:ident, $hs:ident) => {{
+        let h = $cs.len();
+        let (gi, rest) = $gates.split_at(h);
+        let (gf, rest) = rest.split_at(h);
+        let (gg, go) = rest.split_at(h);
+        let hs = &mut $hs[..h];
+        for u in 0..h {
+            let c = sigmoid(gf[u]) * $cs[u] + sigmoid(gi[u]) * tanh(gg[u]);
+            $cs[u] = c;
+            hs[u] = sigmoid(go[u]) * tanh(c);
+        }
+    }};
+}
+
+fn lstm_cell(gates: &[f32], cs: &mut [f32], hs: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU supports the features the function is compiled for.
+            unsafe { lstm_cell_avx2(gates, cs, hs) };
+            return;
+        }
+    }
+    lstm_cell_body!(gates, cs, hs)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn lstm_cell_avx2(gates: &[f32], cs: &mut [f32], hs: &mut [f32]) {
+    lstm_cell_body!(gates, cs, hs)
 }
 
 struct LayerF32 {
@@ -96,28 +193,22 @@ impl LstmF32 {
         // seq holds the current layer's input sequence, k rows of `input` values.
         let mut seq: Vec<f32> = window.iter().flatten().copied().collect();
         let mut next = vec![0f32; k * h];
+        let mut pre = vec![0f32; k * 4 * h];
         let mut gates = vec![0f32; 4 * h];
         let mut hs = vec![0f32; h];
         let mut cs = vec![0f32; h];
         for layer in &self.layers {
+            // Input projections of all k steps at once (the weights streamed once).
+            for t in 0..k {
+                pre[t * 4 * h..(t + 1) * 4 * h].copy_from_slice(&layer.bias);
+            }
+            matmat_acc(&mut pre, &layer.w_ih_t, &seq[..k * layer.input], k);
             hs.fill(0.0);
             cs.fill(0.0);
             for t in 0..k {
-                gates.copy_from_slice(&layer.bias);
-                matvec_acc(
-                    &mut gates,
-                    &layer.w_ih_t,
-                    &seq[t * layer.input..(t + 1) * layer.input],
-                );
+                gates.copy_from_slice(&pre[t * 4 * h..(t + 1) * 4 * h]);
                 matvec_acc(&mut gates, &layer.w_hh_t, &hs);
-                for u in 0..h {
-                    let i = sigmoid(gates[u]);
-                    let f = sigmoid(gates[h + u]);
-                    let g = gates[2 * h + u].tanh();
-                    let o = sigmoid(gates[3 * h + u]);
-                    cs[u] = f * cs[u] + i * g;
-                    hs[u] = o * cs[u].tanh();
-                }
+                lstm_cell(&gates, &mut cs, &mut hs);
                 next[t * h..(t + 1) * h].copy_from_slice(&hs);
             }
             std::mem::swap(&mut seq, &mut next);
@@ -180,6 +271,54 @@ impl NetF32 {
         match self {
             NetF32::Lstm(n) => n.forward(window),
             NetF32::Mlp(n) => n.forward(window),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_exp_and_gates_match_libm() {
+        let mut x = -87.0f32;
+        while x < 88.0 {
+            let (a, b) = (fast_exp(x), x.exp());
+            assert!(((a - b) / b).abs() < 4e-7, "exp({x}): {a} vs {b}");
+            x += 0.0137;
+        }
+        for i in -2000..2000 {
+            let x = i as f32 * 0.01;
+            assert!(
+                (sigmoid(x) - 1.0 / (1.0 + (-x).exp())).abs() < 2e-7,
+                "sigmoid({x})"
+            );
+            assert!((tanh(x) - x.tanh()).abs() < 5e-7, "tanh({x})");
+        }
+    }
+
+    #[test]
+    fn matvec_matches_a_naive_product() {
+        let (n, m) = (12, 7);
+        let wt: Vec<f32> = (0..n * m)
+            .map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.1)
+            .collect();
+        let x: Vec<f32> = (0..m).map(|j| j as f32 * 0.3 - 1.0).collect();
+        let mut out = vec![1.0f32; n];
+        matvec_acc(&mut out, &wt, &x);
+        for o in 0..n {
+            let want = 1.0 + (0..m).map(|j| wt[j * n + o] * x[j]).sum::<f32>();
+            assert!((out[o] - want).abs() < 1e-5);
+        }
+        // Three rows at once, with a remainder column block (m = 7).
+        let xs: Vec<f32> = (0..3 * m).map(|i| (i as f32 * 0.7).sin()).collect();
+        let mut outs = vec![0.5f32; 3 * n];
+        matmat_acc(&mut outs, &wt, &xs, 3);
+        for t in 0..3 {
+            for o in 0..n {
+                let want = 0.5 + (0..m).map(|j| wt[j * n + o] * xs[t * m + j]).sum::<f32>();
+                assert!((outs[t * n + o] - want).abs() < 1e-5);
+            }
         }
     }
 }
