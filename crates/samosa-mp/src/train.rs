@@ -366,7 +366,7 @@ impl Trainer {
     }
 
     /// Continues from a checkpoint written by [`Trainer::save`] with the same
-    /// settings: weights, epoch counter and best score. AdamW's moment estimates
+    /// settings (except, possibly, more epochs): weights, epoch counter and best score. AdamW's moment estimates
     /// are not stored by candle's optimizer and restart from zero.
     pub fn resume(&mut self, path: &Path) -> Result<(), TrainError> {
         let model = crate::weights::load_safetensors(path)?;
@@ -384,7 +384,16 @@ impl Trainer {
             )));
         }
         let settings = get("settings")?;
-        if settings != self.opts.to_json() {
+        // Everything but the number of epochs must match (a run may be extended;
+        // the learning-rate schedule then follows the new total).
+        let without_epochs = |json: &str| -> Option<serde_json::Value> {
+            let mut v: serde_json::Value = serde_json::from_str(json).ok()?;
+            v.as_object_mut()?.remove("epochs");
+            Some(v)
+        };
+        if without_epochs(&settings).is_none()
+            || without_epochs(&settings) != without_epochs(&self.opts.to_json())
+        {
             return Err(TrainError::Resume(format!(
                 "{}: trained with other settings: {settings}",
                 path.display()

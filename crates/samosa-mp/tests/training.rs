@@ -153,7 +153,17 @@ fn checkpoints_round_trip_and_resume() {
     r.resume(&path).unwrap();
     assert_eq!(flat(&r), flat(&t));
     assert_eq!((r.epoch, r.best_epoch), (t.epoch, t.best_epoch));
-    // Other settings are refused.
+    // More epochs may be asked for; other settings are refused.
+    let mut longer = Trainer::new(
+        TrainOptions {
+            epochs: 5,
+            ..options(ModelKind::Mlp, 1)
+        },
+        &sets(),
+    )
+    .unwrap();
+    longer.resume(&path).unwrap();
+    assert_eq!(longer.epoch, 2);
     let mut other = Trainer::new(options(ModelKind::Mlp, 2), &sets()).unwrap();
     assert!(other
         .resume(&path)
