@@ -23,6 +23,8 @@
 //! ```
 
 mod error;
+#[cfg(feature = "ffmpeg")]
+mod ffmpeg_source;
 mod folder;
 mod h264;
 mod mp4_source;
@@ -30,6 +32,8 @@ mod mp4_source;
 use std::path::Path;
 
 pub use error::FrameError;
+#[cfg(feature = "ffmpeg")]
+pub use ffmpeg_source::FfmpegSource;
 pub use folder::{read_image, FolderSource};
 pub use image::RgbImage;
 pub use mp4_source::Mp4Source;
@@ -47,6 +51,8 @@ pub struct Frame {
 }
 
 /// Frames of one sequence, in presentation order, one at a time.
+// `len` is an `Option` (a stream may not know it), so `is_empty` would not say more.
+#[allow(clippy::len_without_is_empty)]
 pub trait FrameSource {
     /// The next frame, or `Ok(None)` after the last one. A frame that cannot
     /// be decoded, or has another size than the first, is an error naming
@@ -97,7 +103,12 @@ pub fn open_source(path: &Path) -> Result<Box<dyn FrameSource>, FrameError> {
 }
 
 fn open_mp4(path: &Path) -> Result<Box<dyn FrameSource>, FrameError> {
-    Ok(Box::new(Mp4Source::open(path)?))
+    match Mp4Source::open(path) {
+        Ok(source) => Ok(Box::new(source)),
+        #[cfg(feature = "ffmpeg")]
+        Err(FrameError::NeedsFfmpeg { .. }) => Ok(Box::new(FfmpegSource::open(path)?)),
+        Err(e) => Err(e),
+    }
 }
 
 fn open_other_video(path: &Path, ext: &str) -> Result<Box<dyn FrameSource>, FrameError> {
@@ -111,6 +122,9 @@ fn open_other_video(path: &Path, ext: &str) -> Result<Box<dyn FrameSource>, Fram
             ),
         });
     }
+    #[cfg(feature = "ffmpeg")]
+    return Ok(Box::new(FfmpegSource::open(path)?));
+    #[cfg(not(feature = "ffmpeg"))]
     Err(FrameError::NeedsFfmpeg {
         path: path.to_path_buf(),
         what: format!("a .{ext} video"),

@@ -72,7 +72,7 @@ fn corrupt_jpeg_names_the_file_and_the_decoder_message() {
     std::fs::write(tmp.path().join("0001.jpg"), &good).unwrap();
     // A JPEG start marker followed by garbage: the header is unreadable.
     let mut bad = vec![0xFF, 0xD8, 0xFF, 0xC0, 0x00, 0x03];
-    bad.extend(std::iter::repeat(0x5A).take(64));
+    bad.extend(std::iter::repeat_n(0x5A, 64));
     std::fs::write(tmp.path().join("0002.jpg"), &bad).unwrap();
     let mut source = FolderSource::open(tmp.path()).unwrap();
     assert_eq!(source.frame_size(), (360, 240));

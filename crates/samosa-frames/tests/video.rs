@@ -46,9 +46,14 @@ fn check_against_jpegs(mut source: Box<dyn FrameSource>) {
         );
         let own = mean_abs_diff(&frame.image, &jpegs[i]);
         assert!(own < 2.6, "frame {i}: mean abs diff {own:.2} to its JPEG");
-        for j in i.saturating_sub(2)..(i + 3).min(120) {
+        let neighbours = i.saturating_sub(2)..(i + 3).min(120);
+        for (j, jpeg) in jpegs
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| neighbours.contains(j))
+        {
             if j != i {
-                let other = mean_abs_diff(&frame.image, &jpegs[j]);
+                let other = mean_abs_diff(&frame.image, jpeg);
                 assert!(
                     own < other,
                     "frame {i} is closer to JPEG {j} ({other:.2} < {own:.2})"
@@ -121,4 +126,44 @@ fn avi_without_ffmpeg_names_the_file_and_the_feature() {
         msg.contains("ir-4.avi") && msg.contains("`ffmpeg` cargo feature"),
         "{msg}"
     );
+}
+
+#[cfg(feature = "ffmpeg")]
+mod ffmpeg {
+    use super::*;
+    use samosa_frames::FfmpegSource;
+
+    #[test]
+    fn ffmpeg_decodes_the_high_profile_mp4_in_order() {
+        let path = data("videos/Crossing_h264_high.mp4");
+        check_against_jpegs(Box::new(FfmpegSource::open(&path).unwrap()));
+    }
+
+    #[test]
+    fn mpeg4_part2_avi_decodes_every_frame() {
+        let path = data("sequences/antiuav/ir-4.avi");
+        let gt = std::fs::read_to_string(data("sequences/antiuav/ir-4_gt.txt")).unwrap();
+        let gt_frames = gt.lines().filter(|l| !l.trim().is_empty()).count();
+        let mut source = open_source(&path).unwrap();
+        assert_eq!(source.frame_size(), (640, 512));
+        let mut count = 0;
+        let mut previous: Option<RgbImage> = None;
+        while let Some(frame) = source.next_frame().unwrap() {
+            assert_eq!(frame.index, count);
+            let mean = frame.image.as_raw().iter().map(|&v| v as f64).sum::<f64>()
+                / frame.image.as_raw().len() as f64;
+            assert!(mean > 10.0 && mean < 245.0, "frame {count}: mean {mean:.1}");
+            if let Some(p) = &previous {
+                // Consecutive frames of a video: similar, not identical.
+                let d = mean_abs_diff(p, &frame.image);
+                assert!(d < 20.0, "frame {count}: {d:.2} from the previous one");
+            }
+            previous = Some(frame.image);
+            count += 1;
+        }
+        assert_eq!(count, gt_frames, "one frame per ground-truth line");
+        if let Some(n) = source.len() {
+            assert_eq!(n, count);
+        }
+    }
 }
