@@ -88,6 +88,22 @@ impl MultiScaleAttention {
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let (b, h, w, _) = x.dims4()?;
+        // Windows are independent: process them in groups so that every intermediate
+        // stays small (the allocator then reuses its buffers instead of mapping fresh pages).
+        let per_window = h * w * 3 * self.dim_out;
+        let group = (CHUNK_ELEMS / per_window).clamp(1, b);
+        if group >= b {
+            return self.forward_group(x);
+        }
+        let outs = (0..b)
+            .step_by(group)
+            .map(|start| self.forward_group(&x.narrow(0, start, group.min(b - start))?))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Tensor::cat(&outs, 0)?)
+    }
+
+    fn forward_group(&self, x: &Tensor) -> Result<Tensor> {
+        let (b, h, w, _) = x.dims4()?;
         let nh = self.num_heads;
         let hd = self.dim_out / nh;
         // [B, N, 3, nh, hd] -> [3, B·nh, N, hd]
@@ -108,14 +124,39 @@ impl MultiScaleAttention {
             q = pooled.reshape((b * nh, ho * wo, hd))?;
         }
         let q = (q * (1.0 / (hd as f64).sqrt()))?;
-        let attn = candle_nn::ops::softmax_last_dim(&q.matmul(&k.t()?)?)?;
-        let out = attn.matmul(&v)?; // [B·nh, N', hd]
+        let out = attention(&q, &k, &v)?; // [B·nh, N', hd]
         let out = out
             .reshape((b, nh, ho * wo, hd))?
             .transpose(1, 2)?
             .reshape((b, ho, wo, self.dim_out))?;
         Ok(self.proj.forward(&out)?)
     }
+}
+
+/// Element budget of one intermediate (16 MB of f32) above which work is split into
+/// chunks: glibc serves blocks below its mmap threshold (32 MB at most) from reused
+/// memory, while larger ones are fresh pages that cost page faults on every call.
+const CHUNK_ELEMS: usize = 4 << 20;
+
+/// `softmax(q kᵀ) v` for `q` `[G, Nq, d]` (already scaled), `k`, `v` `[G, Nk, d]`,
+/// in query-row chunks when the `[G, Nq, Nk]` scores would be large (global attention).
+pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor> {
+    let (g, nq, _) = q.dims3()?;
+    let nk = k.dim(1)?;
+    let kt = k.t()?;
+    let block = |q: &Tensor| -> Result<Tensor> {
+        let scores = q.matmul(&kt)?;
+        Ok(candle_nn::ops::softmax_last_dim(&scores)?.matmul(v)?)
+    };
+    let rows = (CHUNK_ELEMS / (g * nk)).clamp(1, nq);
+    if rows >= nq {
+        return block(q);
+    }
+    let outs = (0..nq)
+        .step_by(rows)
+        .map(|start| block(&q.narrow(1, start, rows.min(nq - start))?))
+        .collect::<Result<Vec<_>>>()?;
+    Ok(Tensor::cat(&outs, 1)?)
 }
 
 /// `sam2/modeling/sam2_utils.py::MLP` with two layers and exact GELU (`nn.GELU`).
@@ -134,8 +175,26 @@ impl Mlp {
         })
     }
 
+    /// `x` `[..., dim]` contiguous; processed in token chunks so that the hidden
+    /// activations stay small (see [`CHUNK_ELEMS`]).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(self.fc2.forward(&self.fc1.forward(x)?.gelu_erf()?)?)
+        let dims = x.dims().to_vec();
+        let dim = *dims.last().expect("at least 1-D");
+        let tokens = x.elem_count() / dim;
+        let hidden = self.fc1.weight().dim(0)?;
+        let rows = (CHUNK_ELEMS / hidden).clamp(1, tokens);
+        let mlp = |x: &Tensor| -> Result<Tensor> {
+            Ok(self.fc2.forward(&self.fc1.forward(x)?.gelu_erf()?)?)
+        };
+        if rows >= tokens {
+            return mlp(x);
+        }
+        let flat = x.reshape((tokens, dim))?;
+        let outs = (0..tokens)
+            .step_by(rows)
+            .map(|start| mlp(&flat.narrow(0, start, rows.min(tokens - start))?))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Tensor::cat(&outs, 0)?.reshape(dims)?)
     }
 }
 
