@@ -27,6 +27,7 @@ mod error;
 mod ffmpeg_source;
 mod folder;
 mod h264;
+mod h264_decoder;
 mod mp4_source;
 
 use std::path::Path;

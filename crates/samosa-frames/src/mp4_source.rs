@@ -6,16 +6,21 @@ use std::fs::File;
 use std::io::BufReader;
 use std::path::{Path, PathBuf};
 
-use image::RgbImage;
 use mp4::{MediaType, Mp4Reader, TrackType};
-use openh264::decoder::{DecodeOptions, Decoder, DecoderConfig, Flush};
-use openh264::formats::YUVSource;
 
 use crate::h264::{avcc_to_annex_b, profile_name, push_nal, sps_profile_idc};
+use crate::h264_decoder::{H264Decoder, Picture};
 use crate::{Frame, FrameError, FrameSource};
 
 /// Frames of the first video track of an `.mp4`, decoded one sample at a
 /// time and delivered in presentation order.
+///
+/// Streams with B-frames (High/Main profile, composition offsets in the
+/// file) are reordered by OpenH264. Each sample's composition time travels
+/// through the decoder with it, so a frame delivered out of presentation
+/// order is an error (naming the `ffmpeg` feature), as is a stream that
+/// yields fewer or more frames than it has samples: never a silently short
+/// or misordered sequence.
 pub struct Mp4Source {
     path: PathBuf,
     reader: Mp4Reader<BufReader<File>>,
@@ -27,10 +32,16 @@ pub struct Mp4Source {
     length_size: usize,
     /// SPS and PPS as Annex B, sent before the first sample.
     parameter_sets: Vec<u8>,
-    decoder: Decoder,
-    /// Decoded frames not yet delivered.
-    ready: VecDeque<RgbImage>,
+    decoder: H264Decoder,
+    /// Decoded frames not yet delivered, with their composition times.
+    ready: VecDeque<Picture>,
+    /// Composition time of the last delivered frame.
+    last_time: Option<u64>,
     flushed: bool,
+    /// Flush the decoder after every sample, which makes OpenH264 emit
+    /// pictures before their turn: only tests set it, to see the order check
+    /// catch a misordering decoder.
+    flush_each_sample: bool,
     delivered: usize,
     size: (u32, u32),
     profile_idc: u8,
@@ -101,12 +112,7 @@ impl Mp4Source {
             let first = offsets.next();
             offsets.any(|o| Some(o) != first)
         });
-        // OpenH264 reorders B-frames into presentation order itself, but only
-        // if it is never told to flush mid-stream (the binding's default
-        // flushes after every packet, which emits frames in the wrong order
-        // and then fails). So: no flushing until the last sample.
-        let config = DecoderConfig::new().flush_after_decode(Flush::NoFlush);
-        let decoder = Decoder::with_api_config(openh264::OpenH264API::from_source(), config)
+        let decoder = H264Decoder::new()
             .map_err(|e| FrameError::video(path, format!("cannot start the H.264 decoder: {e}")))?;
         Ok(Self {
             path: path.to_path_buf(),
@@ -121,7 +127,9 @@ impl Mp4Source {
             next_sample: 1,
             decoder,
             ready: VecDeque::new(),
+            last_time: None,
             flushed: false,
+            flush_each_sample: false,
             delivered: 0,
         })
     }
@@ -140,16 +148,11 @@ impl Mp4Source {
     fn fill(&mut self) -> Result<(), FrameError> {
         while self.ready.is_empty() && !self.flushed {
             if self.next_sample > self.sample_count {
-                let rest = self
-                    .decoder
-                    .flush_remaining()
-                    .map_err(|e| FrameError::Decode {
-                        frame: format!("{} (end of stream)", self.path.display()),
-                        message: e.to_string(),
-                    })?;
-                for yuv in rest {
-                    self.ready.push_back(to_rgb(&yuv));
-                }
+                let rest = self.decoder.flush().map_err(|message| FrameError::Decode {
+                    frame: format!("{} (end of stream)", self.path.display()),
+                    message,
+                })?;
+                self.ready.extend(rest);
                 self.flushed = true;
                 break;
             }
@@ -178,33 +181,34 @@ impl Mp4Source {
                     message,
                 }
             })?;
-            let decoded = self
-                .decoder
-                .decode_with_options(&packet, DecodeOptions::new())
-                .map_err(|e| FrameError::Decode {
-                    frame: sample_name(),
-                    message: e.to_string(),
-                })?;
-            if let Some(yuv) = decoded {
-                let rgb = to_rgb(&yuv);
-                self.ready.push_back(rgb);
+            let time = composition_time(sample.start_time, sample.rendering_offset);
+            let decoded =
+                self.decoder
+                    .decode(&packet, time)
+                    .map_err(|message| FrameError::Decode {
+                        frame: sample_name(),
+                        message,
+                    })?;
+            self.ready.extend(decoded);
+            if self.flush_each_sample {
+                self.ready.extend(self.decoder.flush().unwrap_or_default());
             }
         }
         Ok(())
     }
 }
 
-fn to_rgb(yuv: &openh264::decoder::DecodedYUV<'_>) -> RgbImage {
-    let (w, h) = yuv.dimensions();
-    let mut buf = vec![0u8; w * h * 3];
-    yuv.write_rgb8(&mut buf);
-    RgbImage::from_raw(w as u32, h as u32, buf).expect("buffer is w*h*3")
+/// A sample's composition (presentation) time as a positive number that
+/// orders like it: decode time plus composition offset, which may be
+/// negative, shifted by 2^40.
+fn composition_time(decode_time: u64, offset: i32) -> u64 {
+    (decode_time as i64 + offset as i64 + (1 << 40)) as u64
 }
 
 impl FrameSource for Mp4Source {
     fn next_frame(&mut self) -> Result<Option<Frame>, FrameError> {
         self.fill()?;
-        let Some(image) = self.ready.pop_front() else {
+        let Some(Picture { timestamp, image }) = self.ready.pop_front() else {
             if self.delivered != self.sample_count as usize {
                 return Err(FrameError::video(
                     &self.path,
@@ -226,6 +230,18 @@ impl FrameSource for Mp4Source {
                 ),
             ));
         }
+        if self.last_time.is_some_and(|last| timestamp <= last) {
+            return Err(FrameError::NeedsFfmpeg {
+                path: self.path.clone(),
+                what: format!(
+                    "its H.264 {} stream (the built-in decoder delivered frame {} out of \
+                     presentation order)",
+                    self.profile(),
+                    index + 1
+                ),
+            });
+        }
+        self.last_time = Some(timestamp);
         self.delivered += 1;
         let name = format!("{} frame {}", self.path.display(), index + 1);
         let (width, height) = image.dimensions();
@@ -251,5 +267,43 @@ impl FrameSource for Mp4Source {
 
     fn path(&self) -> &Path {
         &self.path
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_out_of_presentation_order_are_an_error() {
+        let path = Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../../shared/data/videos/Crossing_h264_high.mp4"
+        ));
+        let mut source = Mp4Source::open(path).unwrap();
+        source.flush_each_sample = true;
+        let err = loop {
+            match source.next_frame() {
+                Ok(Some(_)) => {}
+                Ok(None) => panic!("a decoder flushed mid-stream went unnoticed"),
+                Err(e) => break e,
+            }
+        };
+        let msg = err.to_string();
+        assert!(matches!(err, FrameError::NeedsFfmpeg { .. }), "{err:?}");
+        assert!(
+            msg.contains("Crossing_h264_high.mp4")
+                && msg.contains("out of presentation order")
+                && msg.contains("High")
+                && msg.contains("`ffmpeg` cargo feature"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn composition_times_order_like_decode_time_plus_offset() {
+        assert!(composition_time(0, -512) < composition_time(0, 0));
+        assert!(composition_time(1024, -512) < composition_time(1024, 512));
+        assert!(composition_time(0, 1024) > composition_time(512, 0));
     }
 }
