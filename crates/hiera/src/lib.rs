@@ -23,6 +23,7 @@ pub mod image_encoder;
 pub mod interpolate;
 pub mod neck;
 pub mod position_encoding;
+pub mod softmax;
 pub mod trunk;
 pub mod window;
 

@@ -146,7 +146,7 @@ pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor> {
     let kt = k.t()?;
     let block = |q: &Tensor| -> Result<Tensor> {
         let scores = q.matmul(&kt)?;
-        Ok(candle_nn::ops::softmax_last_dim(&scores)?.matmul(v)?)
+        Ok(crate::softmax::softmax_last_dim_owned(scores)?.matmul(v)?)
     };
     let rows = (CHUNK_ELEMS / (g * nk)).clamp(1, nq);
     if rows >= nq {

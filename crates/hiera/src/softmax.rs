@@ -1,0 +1,167 @@
+//! Softmax over the last dimension of an f32 CPU tensor, in place, with a vectorized
+//! exponential. Attention scores are large and used once, so overwriting them saves an
+//! allocation and a pass; candle's `softmax_last_dim` calls the scalar `expf` per element,
+//! which dominated the global-attention blocks. Other devices and dtypes use candle's op.
+
+use candle_core::{CpuStorage, Layout, Result, Tensor};
+use rayon::prelude::*;
+
+const LANES: usize = 16;
+
+/// `exp(x)` for `x ≤ 0` (Cephes `expf` polynomial, about 1 ulp; inputs below −87.3
+/// give ~1e-38 instead of 0, which no softmax row can tell apart).
+#[inline(always)]
+fn exp_nonpositive(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const C1: f32 = 0.693_359_4;
+    const C2: f32 = -2.121_944_4e-4;
+    const ROUND: f32 = 12_582_912.0; // 1.5 · 2^23: adding it rounds to an integer
+    let x = x.max(-87.3);
+    let t = x * LOG2E + ROUND;
+    let n = t - ROUND;
+    let r = x - n * C1 - n * C2;
+    let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
+        + 1.666_666_5e-1)
+        * r
+        + 5.000_000_1e-1;
+    let p = p * r * r + r + 1.0;
+    let e = (t.to_bits() as i32).wrapping_sub(ROUND.to_bits() as i32);
+    p * f32::from_bits(((e + 127) << 23) as u32)
+}
+
+#[inline(always)]
+fn softmax_row(row: &mut [f32]) {
+    let mut acc = [f32::NEG_INFINITY; LANES];
+    let mut chunks = row.chunks_exact(LANES);
+    for c in &mut chunks {
+        for (a, &v) in acc.iter_mut().zip(c) {
+            *a = a.max(v);
+        }
+    }
+    let max = chunks.remainder().iter().fold(
+        acc.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v)),
+        |m, &v| m.max(v),
+    );
+    let mut sums = [0f32; LANES];
+    let mut chunks = row.chunks_exact_mut(LANES);
+    for c in &mut chunks {
+        for (s, v) in sums.iter_mut().zip(c.iter_mut()) {
+            *v = exp_nonpositive(*v - max);
+            *s += *v;
+        }
+    }
+    let mut sum: f32 = sums.iter().sum();
+    for v in chunks.into_remainder() {
+        *v = exp_nonpositive(*v - max);
+        sum += *v;
+    }
+    let inv = 1.0 / sum;
+    for v in row.iter_mut() {
+        *v *= inv;
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn rows_avx512(data: &mut [f32], dim: usize) {
+    data.chunks_mut(dim).for_each(softmax_row)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn rows_avx2(data: &mut [f32], dim: usize) {
+    data.chunks_mut(dim).for_each(softmax_row)
+}
+
+fn rows(data: &mut [f32], dim: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports the enabled features (checked just above).
+            return unsafe { rows_avx512(data, dim) };
+        }
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: as above.
+            return unsafe { rows_avx2(data, dim) };
+        }
+    }
+    data.chunks_mut(dim).for_each(softmax_row)
+}
+
+struct SoftmaxLastDimInPlace;
+
+impl candle_core::InplaceOp1 for SoftmaxLastDimInPlace {
+    fn name(&self) -> &'static str {
+        "hiera-softmax-last-dim-inplace"
+    }
+
+    fn cpu_fwd(&self, storage: &mut CpuStorage, layout: &Layout) -> Result<()> {
+        let CpuStorage::F32(data) = storage else {
+            candle_core::bail!("{}: f32 only", self.name())
+        };
+        let Some((start, end)) = layout.contiguous_offsets() else {
+            candle_core::bail!("{}: input has to be contiguous", self.name())
+        };
+        let dim = layout.dims().last().copied().unwrap_or(1).max(1);
+        // rows in blocks, so each task has enough work to amortize the dispatch
+        let block = dim * (4096 / dim).max(1);
+        data[start..end]
+            .par_chunks_mut(block)
+            .for_each(|b| rows(b, dim));
+        Ok(())
+    }
+}
+
+/// Softmax over the last dimension. Consumes `scores`: on CPU/f32/contiguous it is
+/// overwritten in place (the caller must hold the only reference).
+pub fn softmax_last_dim_owned(scores: Tensor) -> Result<Tensor> {
+    if scores.device().is_cpu()
+        && scores.dtype() == candle_core::DType::F32
+        && scores.is_contiguous()
+    {
+        scores.inplace_op1(&SoftmaxLastDimInPlace)?;
+        Ok(scores)
+    } else {
+        candle_nn::ops::softmax_last_dim(&scores)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exp_is_accurate_on_the_softmax_range() {
+        let mut worst = 0f64;
+        for i in 0..200_000 {
+            let x = -(i as f32) * 87.0 / 200_000.0;
+            let want = (x as f64).exp();
+            let rel = ((exp_nonpositive(x) as f64 - want) / want).abs();
+            worst = worst.max(rel);
+        }
+        assert!(worst < 3e-7, "worst relative error {worst:e}");
+        assert!(exp_nonpositive(-1000.0) < 1e-37);
+        assert_eq!(exp_nonpositive(0.0), 1.0);
+    }
+
+    #[test]
+    fn matches_candle_softmax() {
+        let dev = candle_core::Device::Cpu;
+        for dims in [(3, 7, 33), (2, 5, 4096), (1, 1, 1)] {
+            let x = (Tensor::randn(0f32, 4., dims, &dev).unwrap())
+                .contiguous()
+                .unwrap();
+            let want = candle_nn::ops::softmax_last_dim(&x).unwrap();
+            let ours = softmax_last_dim_owned(x.copy().unwrap()).unwrap();
+            let err = (ours - want)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .max(0)
+                .unwrap();
+            assert!(err.to_scalar::<f32>().unwrap() < 1e-6);
+        }
+    }
+}
