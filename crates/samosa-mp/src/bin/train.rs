@@ -211,6 +211,19 @@ fn main() -> Result<()> {
             .unwrap_or_else(|| described.join("; ")),
     );
     meta.insert("commit".into(), git_commit());
+    // A resumed run adds to the time and commits of the run it continues.
+    let mut earlier_seconds = 0.0;
+    if a.resume {
+        let prev = samosa_mp::weights::load(&last)?.metadata;
+        earlier_seconds = prev
+            .get("training_seconds")
+            .and_then(|s| s.parse::<f64>().ok())
+            .unwrap_or(0.0);
+        if let Some(c) = prev.get("commit").filter(|c| **c != meta["commit"]) {
+            let joined = format!("{c} then {}", meta["commit"]);
+            meta.insert("commit".into(), joined);
+        }
+    }
     let started = std::time::Instant::now();
     while trainer.epoch < a.epochs {
         let bar = ProgressBar::new(0);
@@ -247,7 +260,7 @@ fn main() -> Result<()> {
         );
         meta.insert(
             "training_seconds".into(),
-            format!("{:.0}", started.elapsed().as_secs_f64()),
+            format!("{:.0}", earlier_seconds + started.elapsed().as_secs_f64()),
         );
         eprintln!(
             "epoch {}: loss {:.5}, {:.0} windows/s, val IoU clean/noisy {}{}",
