@@ -24,6 +24,7 @@ pub mod memory_attention;
 pub mod memory_bank;
 pub mod memory_encoder;
 pub mod rope;
+pub mod softmax;
 
 pub use config::{
     Activation, FuserConfig, MaskDownSamplerConfig, MemoryAttentionConfig,

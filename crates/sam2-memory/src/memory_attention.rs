@@ -8,31 +8,38 @@
 use crate::config::{MemoryAttentionConfig, MemoryAttentionLayerConfig, RoPEAttentionConfig};
 use crate::error::{config_err, shape_err, value_err, Result};
 use crate::rope::AxialRope;
+use crate::softmax::exp_shifted_last_dim;
 use candle_core::{Module, Tensor};
 use candle_nn::{LayerNorm, Linear, VarBuilder};
-use sam2_decoder::nn::{layer_norm, scaled_dot_product_attention, Act};
+use sam2_decoder::nn::{layer_norm, Act};
 use sam2_decoder::transformer::Attention;
 
-/// `softmax(q kᵀ / √d) v` for `q [B, h, Nq, d]`, `k`/`v [B, h, Nk, d]`, computed over
-/// blocks of at most `chunk` queries so that the `[chunk, Nk]` score matrix stays
-/// small (at a full SAM 2.1 bank the whole one would be 4096 × 28,736 f32, 470 MB).
+/// `softmax(q kᵀ / √d) v` for `q [B, h, Nq, d]`, `k`/`v [B, h, Nk, d]` (the
+/// decoder's `scaled_dot_product_attention`, reorganized for large key sets): over
+/// blocks of at most `chunk` queries, so that the `[chunk, Nk]` score matrix stays
+/// small (at a full SAM 2.1 bank the whole one would be 4096 × 28,736 f32, 470 MB),
+/// with `kᵀ` read in place by the matmul, the scale folded into the exponential and
+/// the softmax normalization applied to the output.
 pub fn chunked_attention(q: &Tensor, k: &Tensor, v: &Tensor, chunk: usize) -> Result<Tensor> {
-    let nq = q.dim(2)?;
+    let (nq, d) = (q.dim(2)?, q.dim(3)?);
+    let scale = 1.0 / (d as f64).sqrt();
     let chunk = chunk.max(1);
+    let (q, v) = (q.contiguous()?, v.contiguous()?);
+    let kt = k.contiguous()?.t()?;
+    let block = |start: usize, len: usize| -> Result<Tensor> {
+        let scores = q.narrow(2, start, len)?.matmul(&kt)?;
+        // normalizing the [len, d] output rather than the [len, Nk] weights
+        let (weights, sums) = exp_shifted_last_dim(scores, scale)?;
+        Ok(weights.matmul(&v)?.broadcast_div(&sums)?)
+    };
     if nq <= chunk {
-        return Ok(scaled_dot_product_attention(q, k, v)?);
+        return block(0, nq);
     }
-    let k = k.contiguous()?;
-    let v = v.contiguous()?;
     let mut outs = Vec::with_capacity(nq.div_ceil(chunk));
     let mut start = 0;
     while start < nq {
         let len = chunk.min(nq - start);
-        outs.push(scaled_dot_product_attention(
-            &q.narrow(2, start, len)?,
-            &k,
-            &v,
-        )?);
+        outs.push(block(start, len)?);
         start += len;
     }
     Ok(Tensor::cat(&outs, 2)?)

@@ -1,0 +1,191 @@
+//! `softmax(scale · x)` over the last dimension, in place.
+//!
+//! candle's `softmax_last_dim` calls the scalar `expf` for every element; at a full
+//! SAM 2.1 memory bank that is 4096 × 28,736 exponentials per layer. On CPU this
+//! computes the exponential with a polynomial (Cephes `expf`, under 4e-7 relative
+//! error on the range used) written so that the compiler vectorizes it, with AVX-512
+//! or AVX2 chosen at run time, and folds in the attention scale. The normalization
+//! is left to the caller ([`exp_shifted_last_dim`]), which can apply it to the much
+//! smaller attention output instead of the score matrix.
+
+use crate::error::Result;
+use candle_core::{CpuStorage, DType, Layout, Tensor};
+use rayon::prelude::*;
+use std::sync::Mutex;
+
+const LANES: usize = 16;
+
+/// `e^x` for `x ≤ 0` (inputs below −87 give `e^−87`, negligible in any sum with
+/// the row maximum's `e^0 = 1`). Branch-free integer tricks so that it vectorizes.
+#[inline(always)]
+fn exp_nonpositive(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const ROUND: f32 = 12_582_912.0; // 1.5 · 2^23: adding it rounds to an integer
+    let x = if x < -87.0 { -87.0 } else { x };
+    let t = x * LOG2E + ROUND;
+    let n = t - ROUND;
+    // the integer n sits in the low mantissa bits of t
+    let ni = (t.to_bits() as i32).wrapping_sub(ROUND.to_bits() as i32);
+    let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
+    let mut p = 1.987_569_1e-4f32;
+    p = p * r + 1.398_199_9e-3;
+    p = p * r + 8.333_452e-3;
+    p = p * r + 4.166_579_6e-2;
+    p = p * r + 0.166_666_65;
+    p = p * r + 0.5;
+    let y = p * r * r + r + 1.0;
+    y * f32::from_bits((ni.wrapping_add(127) as u32) << 23)
+}
+
+/// Overwrites `row` with `e^{scale·(x − max)}` and returns the sum.
+#[inline(always)]
+fn exp_row(row: &mut [f32], scale: f32) -> f32 {
+    let mut m = [f32::NEG_INFINITY; LANES];
+    let mut chunks = row.chunks_exact(LANES);
+    for c in &mut chunks {
+        for (m, &v) in m.iter_mut().zip(c) {
+            *m = if v > *m { v } else { *m };
+        }
+    }
+    let mut max = f32::NEG_INFINITY;
+    for &v in m.iter().chain(chunks.remainder()) {
+        max = if v > max { v } else { max };
+    }
+    let shift = max * scale;
+    let mut s = [0f32; LANES];
+    let mut chunks = row.chunks_exact_mut(LANES);
+    for c in &mut chunks {
+        for (s, v) in s.iter_mut().zip(c.iter_mut()) {
+            *v = exp_nonpositive(*v * scale - shift);
+            *s += *v;
+        }
+    }
+    let mut sum: f32 = s.iter().sum();
+    for v in chunks.into_remainder() {
+        *v = exp_nonpositive(*v * scale - shift);
+        sum += *v;
+    }
+    sum
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn exp_row_avx512(row: &mut [f32], scale: f32) -> f32 {
+    exp_row(row, scale)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn exp_row_avx2(row: &mut [f32], scale: f32) -> f32 {
+    exp_row(row, scale)
+}
+
+fn exp_rows(data: &mut [f32], dim: usize, scale: f32, sums: &mut [f32]) {
+    let rows = data.par_chunks_mut(dim).zip(sums.par_iter_mut());
+    #[cfg(target_arch = "x86_64")]
+    {
+        if is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has the features the function was compiled for.
+            rows.for_each(|(r, s)| *s = unsafe { exp_row_avx512(r, scale) });
+            return;
+        }
+        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+            // SAFETY: as above.
+            rows.for_each(|(r, s)| *s = unsafe { exp_row_avx2(r, scale) });
+            return;
+        }
+    }
+    rows.for_each(|(r, s)| *s = exp_row(r, scale));
+}
+
+struct ShiftedExp {
+    scale: f32,
+    sums: Mutex<Vec<f32>>,
+}
+
+impl candle_core::InplaceOp1 for ShiftedExp {
+    fn name(&self) -> &'static str {
+        "shifted-exp-last-dim"
+    }
+
+    fn cpu_fwd(&self, storage: &mut CpuStorage, layout: &Layout) -> candle_core::Result<()> {
+        let (CpuStorage::F32(data), Some((start, end))) = (storage, layout.contiguous_offsets())
+        else {
+            candle_core::bail!("shifted exp needs a contiguous f32 tensor");
+        };
+        let dim = layout.dims().last().copied().unwrap_or(1).max(1);
+        let mut sums = self.sums.lock().unwrap_or_else(|e| e.into_inner());
+        sums.resize((end - start) / dim, 0.0);
+        exp_rows(&mut data[start..end], dim, self.scale, &mut sums);
+        Ok(())
+    }
+}
+
+/// The unnormalized softmax of `scale · x` over the last dimension:
+/// `(e^{scale·(x − rowmax)}, row sums [..., 1])`, so that
+/// `softmax(scale · x) = first / second`. On CPU (contiguous f32) the exponentials
+/// overwrite `x`, which must not be shared (pass a freshly computed tensor); elsewhere
+/// candle's ops compute new tensors.
+pub fn exp_shifted_last_dim(x: Tensor, scale: f64) -> Result<(Tensor, Tensor)> {
+    if x.device().is_cpu() && x.dtype() == DType::F32 && x.is_contiguous() {
+        let op = ShiftedExp {
+            scale: scale as f32,
+            sums: Mutex::new(Vec::new()),
+        };
+        x.inplace_op1(&op)?;
+        let mut shape = x.dims().to_vec();
+        if let Some(last) = shape.last_mut() {
+            *last = 1;
+        }
+        let sums = op.sums.into_inner().unwrap_or_else(|e| e.into_inner());
+        let sums = Tensor::from_vec(sums, shape, x.device())?;
+        Ok((x, sums))
+    } else {
+        let x = (x * scale)?;
+        let max = x.max_keepdim(candle_core::D::Minus1)?;
+        let e = x.broadcast_sub(&max)?.exp()?;
+        let sums = e.sum_keepdim(candle_core::D::Minus1)?;
+        Ok((e, sums))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+
+    #[test]
+    fn exp_is_accurate_on_the_softmax_range() {
+        let mut worst = 0f64;
+        for i in 0..200_000 {
+            let x = -(i as f32) * 87.0 / 200_000.0;
+            let want = (x as f64).exp();
+            let rel = ((exp_nonpositive(x) as f64) - want).abs() / want;
+            worst = worst.max(rel);
+        }
+        assert!(worst < 4e-7, "worst relative error {worst:e}");
+        assert_eq!(exp_nonpositive(0.0), 1.0);
+        assert!(exp_nonpositive(-1e30) > 0.0 && exp_nonpositive(-1e30) < 1e-37);
+    }
+
+    #[test]
+    fn matches_candle_softmax() {
+        let dev = Device::Cpu;
+        // 37 columns: full 16-lane chunks and a remainder
+        let x = sam2_testkit::seeded_input(5, "s", &[3, 5, 37], &dev).unwrap();
+        let x = (x * 40.0).unwrap();
+        let want = candle_nn::ops::softmax_last_dim(&(&x * 0.125).unwrap()).unwrap();
+        let (e, sums) = exp_shifted_last_dim(x.copy().unwrap(), 0.125).unwrap();
+        assert_eq!(sums.dims(), &[3, 5, 1]);
+        let ours = e.broadcast_div(&sums).unwrap();
+        let err = (ours - want)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(err < 1e-6, "max abs err {err}");
+    }
+}
