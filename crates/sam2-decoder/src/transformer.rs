@@ -50,6 +50,20 @@ impl Attention {
         self.internal_dim / self.num_heads
     }
 
+    /// The value projection (`[internal_dim, kv_in_dim]`), for callers that apply it
+    /// after the attention weights (exact, as the weights of a query sum to 1).
+    pub fn v_proj(&self) -> &Linear {
+        &self.v_proj
+    }
+
+    /// `[B, N, C] -> [B, heads, N, internal_dim / heads]` of the query and key projections.
+    pub fn project_qk(&self, q: &Tensor, k: &Tensor) -> Result<(Tensor, Tensor)> {
+        Ok((
+            self.separate_heads(&self.q_proj.forward(q)?)?,
+            self.separate_heads(&self.k_proj.forward(k)?)?,
+        ))
+    }
+
     /// `[B, N, C] -> [B, heads, N, C / heads]`.
     fn separate_heads(&self, x: &Tensor) -> Result<Tensor> {
         let (b, n, c) = x.dims3()?;

@@ -87,6 +87,11 @@ impl RoPEAttention {
     /// `q [B, Nq, C]`, `k`/`v [B, Nk, C_kv]` -> `[B, Nq, C]`. The queries are a square
     /// grid in row-major order; the first `Nk − num_k_exclude_rope` keys are `r ≥ 1`
     /// such grids (`r > 1` needs `rope_k_repeat`), the rest (object pointers) are not rotated.
+    ///
+    /// When the values are narrower than a head (SAM 2.1's cross-attention: 64-d
+    /// memories, 256-d head), the value projection is applied after the attention
+    /// weights: `softmax(s)(V Wᵀ + b) = (softmax(s) V) Wᵀ + b`, since each query's
+    /// weights sum to 1; this makes the weights-times-values product 4× smaller.
     pub fn forward(
         &self,
         q: &Tensor,
@@ -94,9 +99,16 @@ impl RoPEAttention {
         v: &Tensor,
         num_k_exclude_rope: usize,
     ) -> Result<Tensor> {
-        let (q, k, v) = self.attn.project(q, k, v)?;
+        let (heads, head_dim) = (self.attn.num_heads(), self.attn.head_dim());
+        let (b, nk, kv_in) = v.dims3()?;
+        let defer_v = kv_in < head_dim;
+        let (q, k, v) = if defer_v {
+            let (q, k) = self.attn.project_qk(q, k)?;
+            (q, k, v.unsqueeze(1)?.broadcast_as((b, heads, nk, kv_in))?)
+        } else {
+            self.attn.project(q, k, v)?
+        };
         let nq = q.dim(2)?;
-        let nk = k.dim(2)?;
         if num_k_exclude_rope > nk {
             return Err(value_err(
                 "num_k_exclude_rope",
@@ -121,7 +133,7 @@ impl RoPEAttention {
                     q.dims(),
                 ));
             }
-            fresh = AxialRope::new(self.attn.head_dim(), side, side, self.theta, q.device())?;
+            fresh = AxialRope::new(head_dim, side, side, self.theta, q.device())?;
             &fresh
         };
         let q = rope.apply(&q)?;
@@ -135,6 +147,25 @@ impl RoPEAttention {
             Tensor::cat(&[rotated, k.narrow(2, num_k_rope, num_k_exclude_rope)?], 2)?
         };
         let out = chunked_attention(&q, &k, &v, self.query_chunk)?;
+        let out = if defer_v {
+            // per head h: out_h · W_hᵀ + b_h, as one batched matmul over heads
+            let vp = self.attn.v_proj();
+            let w = vp
+                .weight()
+                .reshape((heads, head_dim, kv_in))?
+                .transpose(1, 2)?;
+            let o = out
+                .transpose(0, 1)?
+                .reshape((heads, b * nq, kv_in))?
+                .matmul(&w)?;
+            let o = o.reshape((heads, b, nq, head_dim))?.transpose(0, 1)?;
+            match vp.bias() {
+                Some(bias) => o.broadcast_add(&bias.reshape((1, heads, 1, head_dim))?)?,
+                None => o,
+            }
+        } else {
+            out
+        };
         Ok(self.attn.output(&out)?)
     }
 }
