@@ -11,8 +11,9 @@ pub enum FrameError {
     #[error("{path}: {message}")]
     Unsupported { path: PathBuf, message: String },
 
-    #[error("{dir}: the folder holds no JPEG/PNG frames")]
-    EmptyFolder { dir: PathBuf },
+    /// `hint` is empty or names a subfolder that does hold frames.
+    #[error("{dir}: the folder holds no JPEG/PNG frames{hint}")]
+    EmptyFolder { dir: PathBuf, hint: String },
 
     #[error("cannot read {path}: {source}")]
     Io {

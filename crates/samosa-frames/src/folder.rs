@@ -37,6 +37,7 @@ impl FolderSource {
         let Some(first) = files.first() else {
             return Err(FrameError::EmptyFolder {
                 dir: dir.to_path_buf(),
+                hint: frames_subfolder_hint(dir),
             });
         };
         let size = reader(first)?
@@ -54,6 +55,20 @@ impl FolderSource {
     pub fn files(&self) -> &[PathBuf] {
         &self.files
     }
+}
+
+/// "; its img/ subfolder has N frames" for the sequence folders of OTB,
+/// LaSOT and similar layouts, where the frames sit one level down.
+fn frames_subfolder_hint(dir: &Path) -> String {
+    ["img", "imgs", "images", "frames"]
+        .iter()
+        .map(|name| dir.join(name))
+        .filter(|sub| sub.is_dir())
+        .find_map(|sub| {
+            let n = samosa_datasets::list_images(&sub).ok()?.len();
+            (n > 0).then(|| format!("; did you mean {} ({n} frames)?", sub.display()))
+        })
+        .unwrap_or_default()
 }
 
 fn reader(path: &Path) -> Result<ImageReader<std::io::BufReader<std::fs::File>>, FrameError> {

@@ -49,9 +49,11 @@ pub struct Mp4Source {
 }
 
 impl Mp4Source {
-    /// Reads the container header (not the frames) and sets up the decoder.
-    /// Errors: an unreadable or malformed file, no video track, a video
-    /// track that is not H.264 (an error naming the `ffmpeg` feature).
+    /// Reads the container header and decodes the first frame (for the frame
+    /// size); later frames are decoded as they are asked for. Errors: an
+    /// unreadable or malformed file, no video track or no frames, a video
+    /// track that is not H.264 (an error naming the `ffmpeg` feature), a
+    /// first frame that cannot be decoded.
     pub fn open(path: &Path) -> Result<Self, FrameError> {
         let file = File::open(path).map_err(|e| match e.kind() {
             std::io::ErrorKind::NotFound => FrameError::NotFound {
@@ -114,11 +116,11 @@ impl Mp4Source {
         });
         let decoder = H264Decoder::new()
             .map_err(|e| FrameError::video(path, format!("cannot start the H.264 decoder: {e}")))?;
-        Ok(Self {
+        let mut source = Self {
             path: path.to_path_buf(),
             track_id: track.track_id(),
             sample_count: track.sample_count(),
-            size: (track.width() as u32, track.height() as u32),
+            size: (0, 0),
             length_size: avcc.length_size_minus_one as usize + 1,
             parameter_sets,
             profile_idc,
@@ -131,7 +133,16 @@ impl Mp4Source {
             flushed: false,
             flush_each_sample: false,
             delivered: 0,
-        })
+        };
+        // The frame size is the decoded picture's (the container's may be
+        // the coded size, before cropping).
+        source.fill()?;
+        let first = source
+            .ready
+            .front()
+            .ok_or_else(|| FrameError::video(path, "the video track has no frames"))?;
+        source.size = first.image.dimensions();
+        Ok(source)
     }
 
     /// The stream's H.264 profile, e.g. "High".

@@ -63,6 +63,18 @@ fn empty_folder_is_named() {
     let msg = err.to_string();
     assert!(msg.contains(&tmp.path().display().to_string()), "{msg}");
     assert!(msg.contains("no JPEG/PNG frames"), "{msg}");
+    assert!(!msg.contains("did you mean"), "{msg}");
+}
+
+#[test]
+fn sequence_folder_points_to_its_img_subfolder() {
+    let seq = data("sequences/otb/Crossing");
+    let msg = open_source(&seq).err().unwrap().to_string();
+    let img = seq.join("img").display().to_string();
+    assert!(
+        msg.contains(&format!("did you mean {img} (120 frames)?")),
+        "{msg}"
+    );
 }
 
 #[test]
