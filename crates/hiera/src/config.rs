@@ -459,7 +459,7 @@ impl ImageEncoderConfig {
             ));
         }
         let pe = &self.neck.position_encoding;
-        if pe.num_pos_feats == 0 || pe.num_pos_feats % 4 != 0 {
+        if pe.num_pos_feats == 0 || !pe.num_pos_feats.is_multiple_of(4) {
             return Err(config_err(
                 "neck.position_encoding.num_pos_feats",
                 format!("{} must be a positive multiple of 4", pe.num_pos_feats),

@@ -33,7 +33,7 @@ impl std::fmt::Debug for PositionEmbeddingSine {
 
 impl PositionEmbeddingSine {
     pub fn new(cfg: &PositionEmbeddingSineConfig) -> Result<Self> {
-        if cfg.num_pos_feats == 0 || cfg.num_pos_feats % 4 != 0 {
+        if cfg.num_pos_feats == 0 || !cfg.num_pos_feats.is_multiple_of(4) {
             return Err(config_err(
                 "position_encoding.num_pos_feats",
                 format!("{} must be a positive multiple of 4", cfg.num_pos_feats),
@@ -88,7 +88,7 @@ impl PositionEmbeddingSine {
             (0..n)
                 .map(|p| {
                     let a = embed(p, n) / dim_t[c];
-                    if c % 2 == 0 {
+                    if c.is_multiple_of(2) {
                         a.sin()
                     } else {
                         a.cos()

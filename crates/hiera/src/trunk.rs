@@ -338,7 +338,7 @@ impl Hiera {
             return Ok(t.clone());
         }
         let ws0 = self.cfg.window_spec[0];
-        if h % ws0 != 0 || w % ws0 != 0 {
+        if !h.is_multiple_of(ws0) || !w.is_multiple_of(ws0) {
             return Err(HieraError::Input {
                 expected: format!("a patch grid that the {ws0}x{ws0} window embedding tiles"),
                 found: vec![h, w],
