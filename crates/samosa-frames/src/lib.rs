@@ -4,8 +4,15 @@
 //! | source | input | needs |
 //! |---|---|---|
 //! | [`FolderSource`] | a folder of JPEG/PNG (or BMP) frames, natural order: `0001.jpg`, `00000.jpg`, `frame_2.png` < `frame_10.png` | nothing |
-//! | [`Mp4Source`] | H.264 in `.mp4`/`.m4v`/`.mov`, decoded in Rust-built OpenH264 | nothing (OpenH264's C++ source is compiled by `cc`) |
-//! | `FfmpegSource` | any other video (e.g. MPEG-4 Part 2 `.avi`) | the `ffmpeg` cargo feature and the FFmpeg libraries |
+//! | [`Mp4Source`] | H.264 in `.mp4`/`.m4v`/`.mov` (any profile, B-frames included), decoded by OpenH264 | nothing (the `openh264` crate compiles OpenH264's bundled C++ source with `cc`; NASM is used when present) |
+//! | `FfmpegSource` | any other video (e.g. MPEG-4 Part 2 `.avi`), and MP4s that are not H.264 | the `ffmpeg` cargo feature |
+//!
+//! The `ffmpeg` feature links the system FFmpeg libraries through
+//! `ffmpeg-next` 7 (FFmpeg 4 to 7); building it needs their development
+//! files, `pkg-config` and `clang` (for bindgen), e.g. on Debian
+//! `apt-get install libavformat-dev libavcodec-dev libswscale-dev libavutil-dev pkg-config clang libclang-dev`.
+//! It is off by default. Without it, opening such a video is an error that
+//! names the file and the feature.
 //!
 //! [`open_source`] picks one by what the path is:
 //!
@@ -52,6 +59,10 @@ pub struct Frame {
 }
 
 /// Frames of one sequence, in presentation order, one at a time.
+///
+/// [`FolderSource`] and [`Mp4Source`] are `Send`; the FFmpeg source is not
+/// (its scaler is not), so to decode on another thread, open the source
+/// there.
 // `len` is an `Option` (a stream may not know it), so `is_empty` would not say more.
 #[allow(clippy::len_without_is_empty)]
 pub trait FrameSource {
@@ -130,4 +141,14 @@ fn open_other_video(path: &Path, ext: &str) -> Result<Box<dyn FrameSource>, Fram
         path: path.to_path_buf(),
         what: format!("a .{ext} video"),
     })
+}
+
+#[cfg(test)]
+mod send_check {
+    fn is_send<T: Send>() {}
+    #[test]
+    fn sources_are_send() {
+        is_send::<super::FolderSource>();
+        is_send::<super::Mp4Source>();
+    }
 }
