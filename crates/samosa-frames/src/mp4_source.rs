@@ -78,11 +78,13 @@ impl Mp4Source {
                     Err(_) => track
                         .box_type()
                         .map(|b| b.to_string())
-                        .unwrap_or_else(|_| "an unknown codec".into()),
+                        .unwrap_or_else(|_| "unknown".into()),
                 };
                 return Err(FrameError::NeedsFfmpeg {
                     path: path.to_path_buf(),
-                    what: format!("its {codec} video track (only H.264 is built in)"),
+                    what: format!(
+                        "its video track (codec {codec}; the built-in decoder reads H.264 in avc1)"
+                    ),
                 });
             }
         }
@@ -91,7 +93,7 @@ impl Mp4Source {
             .stsd
             .avc1
             .as_ref()
-            .expect("media_type H264 means an avc1 box")
+            .ok_or_else(|| FrameError::video(path, "the H.264 track has no avc1 box"))?
             .avcc;
         let sps = avcc
             .sequence_parameter_sets
