@@ -113,8 +113,10 @@ pub struct MemoryAttentionConfig {
     pub query_chunk: usize,
 }
 
+/// 128 queries: a 128 × 28,736 score block (15 MB) at a full bank; measured fastest
+/// among 64–1024 on the 2-core development machine.
 fn default_query_chunk() -> usize {
-    1024
+    128
 }
 
 impl Default for MemoryAttentionConfig {
