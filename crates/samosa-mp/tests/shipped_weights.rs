@@ -1,0 +1,55 @@
+//! The weights shipped in `weights/` load, say how to use them, and beat constant
+//! velocity and the authors' LSTM on trajectories neither was trained on (OTB100,
+//! every 5th sequence), clean and jittered.
+
+use samosa_datasets::DatasetFormat;
+use samosa_mp::eval::{evaluate, observed_boxes};
+use samosa_mp::{ConstantVelocity, LearnedPredictor, MotionPredictor, Normalization};
+use std::path::PathBuf;
+
+fn path(rel: &str) -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../..")).join(rel)
+}
+
+#[test]
+fn shipped_models_beat_the_baselines_on_unseen_otb() {
+    let data = path("../shared/data/trajectories/otb100.json");
+    let tracks: Vec<_> = samosa_mp::sources::load_tracks(DatasetFormat::OtbJson, &data)
+        .unwrap()
+        .into_iter()
+        .step_by(5)
+        .collect();
+    let authors =
+        samosa_mp::weights::load(&path("../shared/data/reference/samosa_mp_lstm.pth")).unwrap();
+    let mut baselines: Vec<Box<dyn MotionPredictor>> = vec![
+        Box::new(ConstantVelocity::default()),
+        Box::new(LearnedPredictor::new("authors", &authors).unwrap()),
+    ];
+    for file in [
+        "weights/samosa_mp_lstm.safetensors",
+        "weights/samosa_mp_mlp.safetensors",
+    ] {
+        let model = samosa_mp::weights::load(&path(file)).unwrap();
+        assert_eq!(model.config.normalization, Normalization::ScaleInvariant);
+        assert_eq!(model.config.context, 5);
+        for key in ["training_data", "settings", "validation", "commit"] {
+            assert!(model.metadata.contains_key(key), "{file}: no {key}");
+        }
+        let mut ours = LearnedPredictor::new(file, &model).unwrap();
+        for noise in [0.0, 0.03] {
+            let obs = observed_boxes(&tracks, noise, 0);
+            let s = evaluate(&mut ours, &tracks, &obs, None);
+            assert!(s.frames > 5_000);
+            for b in baselines.iter_mut() {
+                let base = evaluate(b.as_mut(), &tracks, &obs, None);
+                assert!(
+                    s.mean_iou > base.mean_iou + 0.01,
+                    "{file} r={noise}: {:.4} vs {} {:.4}",
+                    s.mean_iou,
+                    b.name(),
+                    base.mean_iou
+                );
+            }
+        }
+    }
+}
