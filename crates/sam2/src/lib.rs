@@ -11,11 +11,15 @@ pub mod model;
 pub mod postprocess;
 pub mod preprocess;
 pub mod prompt;
+pub mod segment;
 pub mod testing;
 pub mod variant;
+pub mod video;
 
 pub use checkpoint::{Checkpoint, CheckpointFormat};
 pub use error::{Result, Sam2Error};
 pub use model::{ImageFeatures, Sam2Config, Sam2ImageModel, IMAGE_SIZE};
 pub use prompt::{FramePrompt, PromptPoint};
+pub use segment::{SegmentOptions, SegmentResult};
 pub use variant::{checkpoint_info, parse_variant, CheckpointInfo, Variant, CHECKPOINTS};
+pub use video::{FrameCandidates, FrameOutput, Sam2VideoModel};

@@ -25,6 +25,9 @@ pub struct Sam2Config {
     pub variant: Option<Variant>,
     pub image_encoder: ImageEncoderConfig,
     pub mask_decoder: MaskDecoderConfig,
+    pub memory_attention: sam2_memory::MemoryAttentionConfig,
+    pub memory_encoder: sam2_memory::MemoryEncoderConfig,
+    pub memory: sam2_memory::MemoryConfig,
     pub image_size: usize,
 }
 
@@ -35,6 +38,9 @@ impl Sam2Config {
             variant: Some(variant),
             image_encoder: variant.config(),
             mask_decoder: MaskDecoderConfig::default(),
+            memory_attention: Default::default(),
+            memory_encoder: Default::default(),
+            memory: Default::default(),
             image_size: IMAGE_SIZE,
         }
     }

@@ -4,6 +4,10 @@
 use crate::model::Sam2Config;
 use hiera::{HieraConfig, ImageEncoderConfig, PositionEmbeddingSineConfig};
 use sam2_decoder::MaskDecoderConfig;
+use sam2_memory::{
+    FuserConfig, MaskDownSamplerConfig, MemoryAttentionConfig, MemoryAttentionLayerConfig,
+    MemoryConfig, MemoryEncoderConfig, RoPEAttentionConfig,
+};
 
 /// `MICRO` in `tools/fixtures_sam2.py`.
 pub fn micro_config() -> Sam2Config {
@@ -11,11 +15,48 @@ pub fn micro_config() -> Sam2Config {
     let mut image_encoder = ImageEncoderConfig::with_trunk(trunk);
     image_encoder.neck.d_model = 32;
     image_encoder.neck.position_encoding = PositionEmbeddingSineConfig::new(32);
+    let rope = |base: RoPEAttentionConfig, kv: Option<usize>| RoPEAttentionConfig {
+        embedding_dim: 32,
+        feat_sizes: [16, 16],
+        kv_in_dim: kv,
+        ..base
+    };
     Sam2Config {
         variant: None,
         image_encoder,
         mask_decoder: MaskDecoderConfig {
             transformer_dim: 32,
+            ..Default::default()
+        },
+        memory_attention: MemoryAttentionConfig {
+            d_model: 32,
+            num_layers: 1,
+            layer: MemoryAttentionLayerConfig {
+                d_model: 32,
+                dim_feedforward: 64,
+                self_attention: rope(RoPEAttentionConfig::sam21_self_attention(), None),
+                cross_attention: rope(RoPEAttentionConfig::sam21_cross_attention(), Some(16)),
+                ..Default::default()
+            },
+            ..Default::default()
+        },
+        memory_encoder: MemoryEncoderConfig {
+            in_dim: 32,
+            out_dim: 16,
+            mask_downsampler: MaskDownSamplerConfig {
+                embed_dim: 32,
+                ..Default::default()
+            },
+            fuser: FuserConfig {
+                dim: 32,
+                num_layers: 1,
+                ..Default::default()
+            },
+            position_encoding: PositionEmbeddingSineConfig::new(16),
+        },
+        memory: MemoryConfig {
+            hidden_dim: 32,
+            mem_dim: 16,
             ..Default::default()
         },
         image_size: 256,

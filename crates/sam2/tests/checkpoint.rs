@@ -151,21 +151,21 @@ fn missing_unexpected_and_misshapen_keys_are_listed() {
 
 #[test]
 fn the_micro_file_holds_exactly_the_reference_keys() {
-    // every key of the reference state dict is either read by the image path or
-    // belongs to the video modules; nothing is missing
+    // the video model reads every key of the reference state dict, with its shape
     let ckpt = Checkpoint::load(micro_pt()).unwrap();
-    let expected = Sam2ImageModel::expected_tensors(&micro_config()).unwrap();
-    for k in ckpt.tensors.keys() {
-        assert!(
-            expected.contains_key(k) || is_video_only_key(k),
-            "unused key {k}"
-        );
+    let expected = sam2::Sam2VideoModel::expected_tensors(&micro_config()).unwrap();
+    let mut file_keys: Vec<&String> = ckpt.tensors.keys().collect();
+    file_keys.sort();
+    let ours: Vec<&String> = expected.keys().collect();
+    assert_eq!(file_keys, ours);
+    for (k, shape) in &expected {
+        assert_eq!(ckpt.tensors[k].dims(), &shape[..], "{k}");
     }
-    for k in expected.keys() {
-        assert!(
-            ckpt.tensors.contains_key(k),
-            "model reads {k}, not in the reference state dict"
-        );
+    sam2::Sam2VideoModel::from_loaded_with_config(&ckpt, &micro_config(), &Device::Cpu).unwrap();
+    // the image path reads a subset and the rest is exactly the video-only keys
+    let image = Sam2ImageModel::expected_tensors(&micro_config()).unwrap();
+    for k in ckpt.tensors.keys() {
+        assert_eq!(!image.contains_key(k), is_video_only_key(k), "{k}");
     }
 }
 

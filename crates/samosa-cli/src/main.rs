@@ -4,10 +4,20 @@
 
 use clap::{Parser, Subcommand};
 
+mod convert;
+mod device;
 mod eval;
+mod overlay;
+mod segment;
+mod track;
+mod weights;
 
 #[derive(Parser)]
-#[command(name = "samosa", version, about = "SAM 2.1 / SAMOSA object tracking in pure Rust")]
+#[command(
+    name = "samosa",
+    version,
+    about = "SAM 2.1 / SAMOSA object tracking in pure Rust"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -19,15 +29,53 @@ enum Command {
     Info,
     /// Score trackers on benchmarks, split videos into linear/nonlinear.
     Eval(eval::Args),
+    /// Track one object through frames or a video from a box on the first frame.
+    Track(track::Args),
+    /// Segment one image from a box and/or clicks.
+    Segment(segment::Args),
+    /// Convert a checkpoint (.pt as released) to .safetensors.
+    Convert(convert::Args),
+    /// Download or list the official SAM 2.1 checkpoints.
+    Weights(weights::Args),
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Track(args) => track::run(args),
+        Command::Segment(args) => segment::run(args),
+        Command::Convert(args) => convert::run(args),
+        Command::Weights(args) => weights::run(args),
         Command::Info => {
             println!("samosa {}", env!("CARGO_PKG_VERSION"));
             Ok(())
         }
         Command::Eval(args) => eval::run(args),
     }
+}
+
+/// Loads the image model, with a message that says what to download when the
+/// checkpoint is not there.
+pub(crate) fn load_image_model(
+    checkpoint: &std::path::Path,
+    variant: Option<sam2::Variant>,
+    device: &candle_core::Device,
+) -> anyhow::Result<sam2::Sam2ImageModel> {
+    if !checkpoint.exists() {
+        let c = sam2::checkpoint_info(variant.unwrap_or(sam2::Variant::Tiny));
+        anyhow::bail!(
+            "no checkpoint at {}.\nDownload {} ({}) into weights/ with `samosa weights fetch {}`, \
+             or see weights/README.md for the other variants and where to put them.",
+            checkpoint.display(),
+            c.file_name,
+            c.url,
+            c.variant.name()
+        );
+    }
+    let bar = indicatif::ProgressBar::new_spinner();
+    bar.set_message(format!("loading {}", checkpoint.display()));
+    bar.enable_steady_tick(std::time::Duration::from_millis(120));
+    let model = sam2::Sam2ImageModel::from_checkpoint(checkpoint, variant, device);
+    bar.finish_and_clear();
+    Ok(model?)
 }

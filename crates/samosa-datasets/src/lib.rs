@@ -36,6 +36,7 @@ pub use error::DatasetError;
 pub use frames::list_images;
 pub use lasot::LASOT_TEST_SEQUENCES;
 pub use sequence::Sequence;
+pub use text::read_boxes;
 
 /// Which benchmark layout to read.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

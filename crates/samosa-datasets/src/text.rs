@@ -37,8 +37,9 @@ pub(crate) fn parse_boxes(path: &Path, text: &str) -> Result<Vec<BBox>, DatasetE
         .collect()
 }
 
-/// Like [`parse_boxes`], and an empty file is an error.
-pub(crate) fn read_boxes(path: &Path) -> Result<Vec<BBox>, DatasetError> {
+/// Reads a box file (`x,y,w,h` per line, comma, tab or space separated), such as a
+/// ground truth or a result file; an empty file is an error. Errors name the file and line.
+pub fn read_boxes(path: &Path) -> Result<Vec<BBox>, DatasetError> {
     let boxes = parse_boxes(path, &read_text(path)?)?;
     if boxes.is_empty() {
         return Err(DatasetError::parse(path, 1, "no boxes in file"));

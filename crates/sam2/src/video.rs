@@ -1,0 +1,291 @@
+//! The SAM 2.1 video model: the image path plus the memory path, and the track
+//! step of `SAM2Base._track_step` for one object, split where a tracker policy
+//! decides: which stored memories and pointers a frame attends to (inputs of
+//! [`Sam2VideoModel::candidates`]) and which candidate mask is kept (input of
+//! [`Sam2VideoModel::commit`]).
+
+use crate::checkpoint::{record_tensors, Checkpoint};
+use crate::error::{Result, Sam2Error};
+use crate::model::{ImageFeatures, Sam2Config, Sam2ImageModel};
+use crate::variant::Variant;
+use candle_core::{DType, Device, Tensor};
+use candle_nn::VarBuilder;
+use sam2_decoder::mask_decoder::AllMasks;
+use sam2_decoder::Prompts;
+use sam2_memory::{MemoryAttention, MemoryEncoder, MemoryParams, ObjectPointer, SpatialMemory};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Logit the reference writes into the masks of a frame where the object is absent.
+pub const NO_OBJ_SCORE: f32 = -1024.0;
+
+impl From<sam2_memory::MemoryError> for Sam2Error {
+    fn from(e: sam2_memory::MemoryError) -> Self {
+        Sam2Error::Candle(candle_core::Error::Msg(e.to_string()))
+    }
+}
+
+pub struct Sam2VideoModel {
+    pub image: Sam2ImageModel,
+    pub memory_attention: MemoryAttention,
+    pub memory_encoder: MemoryEncoder,
+    pub memory: MemoryParams,
+}
+
+/// The decoder's candidates on one frame, before a mask is chosen.
+#[derive(Debug, Clone)]
+pub struct FrameCandidates {
+    /// All four mask tokens' outputs (index 0 = single-mask token).
+    pub all: AllMasks,
+    /// Whether the frame uses the 3 multimask candidates (tracked frames, and
+    /// prompts of at most one click) or the single-mask output.
+    pub multimask: bool,
+    /// Predicted IoU of the candidates this frame chooses among: 3 (multimask) or 1.
+    pub iou: Vec<f32>,
+    /// Low-res logits of those candidates, `[1, M, 256, 256]` (absent objects already
+    /// replaced by [`NO_OBJ_SCORE`]).
+    pub low_res: Tensor,
+    pub object_score_logit: f32,
+    /// Stability of the single-mask output (for prompted frames), else `None`.
+    pub single_mask_stability: Option<f32>,
+}
+
+impl FrameCandidates {
+    /// SAM 2.1's own choice: the highest predicted IoU (first on ties, as torch.argmax).
+    pub fn argmax_iou(&self) -> usize {
+        let mut best = 0;
+        for (i, v) in self.iou.iter().enumerate() {
+            if *v > self.iou[best] {
+                best = i;
+            }
+        }
+        best
+    }
+
+    pub fn object_present(&self) -> bool {
+        self.object_score_logit > 0.0
+    }
+}
+
+/// What a frame leaves behind once its mask is chosen.
+#[derive(Debug, Clone)]
+pub struct FrameOutput {
+    /// The chosen low-res logits, `[256, 256]`.
+    pub low_res: Tensor,
+    /// The object pointer `[1, 256]`.
+    pub obj_ptr: Tensor,
+    /// The frame's memory (features stored in bf16 as the reference stores them) and
+    /// its position encoding, `[1, 64, 64, 64]` each.
+    pub memory_features: Tensor,
+    pub memory_pos_enc: Tensor,
+    pub object_score_logit: f32,
+    /// Predicted IoU of the chosen candidate.
+    pub iou: f32,
+}
+
+impl FrameOutput {
+    /// The memory as the memory attention takes it.
+    pub fn spatial_memory(&self, t_pos: usize) -> Result<SpatialMemory> {
+        Ok(SpatialMemory {
+            features: self.memory_features.to_dtype(DType::F32)?,
+            pos_enc: self.memory_pos_enc.clone(),
+            t_pos,
+        })
+    }
+
+    pub fn pointer(&self, frame_distance: i64) -> ObjectPointer {
+        ObjectPointer {
+            pointer: self.obj_ptr.clone(),
+            frame_distance,
+        }
+    }
+}
+
+impl Sam2VideoModel {
+    pub fn new(config: &Sam2Config, vb: VarBuilder) -> Result<Self> {
+        Ok(Self {
+            image: Sam2ImageModel::new(config, vb.clone())?,
+            memory_attention: MemoryAttention::new(
+                &config.memory_attention,
+                vb.pp("memory_attention"),
+            )?,
+            memory_encoder: MemoryEncoder::new(&config.memory_encoder, vb.pp("memory_encoder"))?,
+            memory: MemoryParams::new(&config.memory, vb)?,
+        })
+    }
+
+    pub fn config(&self) -> &Sam2Config {
+        &self.image.config
+    }
+
+    /// Every tensor (name and shape) of the full SAM 2.1 model.
+    pub fn expected_tensors(config: &Sam2Config) -> Result<BTreeMap<String, Vec<usize>>> {
+        record_tensors(|vb| Self::new(config, vb))
+    }
+
+    /// Loads, checks every key and shape (nothing missing, nothing left over) and builds.
+    pub fn from_checkpoint(
+        path: impl AsRef<Path>,
+        variant: Option<Variant>,
+        device: &Device,
+    ) -> Result<Self> {
+        let ckpt = Checkpoint::load(path)?;
+        let variant = ckpt.resolve_variant(variant)?;
+        Self::from_loaded_with_config(&ckpt, &Sam2Config::official(variant), device)
+    }
+
+    pub fn from_loaded_with_config(
+        ckpt: &Checkpoint,
+        config: &Sam2Config,
+        device: &Device,
+    ) -> Result<Self> {
+        let expected = Self::expected_tensors(config)?;
+        let name = config.variant.map(|v| v.name()).unwrap_or("(custom)");
+        ckpt.check_keys(name, &expected, |_| false)?;
+        Self::new(config, ckpt.var_builder(device))
+    }
+
+    /// Memory conditioning, decoder and the candidates of one frame.
+    ///
+    /// * prompted frame: `prompt` given, `memories`/`pointers` ignored
+    ///   (`no_mem_embed` is added); multimask when the prompt has at most one point;
+    /// * tracked frame: `prompt` `None`, attends to `memories` and `pointers` as the
+    ///   policy chose them; always multimask (`multimask_output_for_tracking`).
+    ///
+    /// `num_frames`: the video length when known (normalizes the pointers' temporal
+    /// encoding, as the reference does with the whole video's length).
+    pub fn candidates(
+        &self,
+        features: &ImageFeatures,
+        prompt: Option<(&Prompts, usize)>,
+        memories: &[SpatialMemory],
+        pointers: &[ObjectPointer],
+        num_frames: Option<usize>,
+    ) -> Result<FrameCandidates> {
+        let is_init = prompt.is_some();
+        let pix = self.memory.condition_on_memory(
+            &self.memory_attention,
+            &features.vision_features,
+            &features.vision_pos_enc,
+            is_init,
+            memories,
+            pointers,
+            num_frames,
+        )?;
+        let empty = Prompts::default();
+        let (prompts, num_points) = match prompt {
+            Some((p, n)) => (p, n),
+            None => (&empty, 0),
+        };
+        let dev = pix.device().clone();
+        let prompts =
+            if prompts.points.is_none() && prompts.boxes.is_none() && prompts.masks.is_none() {
+                // the reference's padding-only point prompt on tracked frames
+                Prompts {
+                    points: Some((
+                        Tensor::zeros((1, 1, 2), DType::F32, &dev)?,
+                        Tensor::full(-1f32, (1, 1), &dev)?,
+                    )),
+                    boxes: None,
+                    masks: None,
+                }
+            } else {
+                prompts.clone()
+            };
+        let all = self.image.decode(&pix, features, &prompts)?;
+        let multimask = !is_init || num_points <= 1;
+        let sel = self.image.mask_decoder.select_outputs(&all, multimask)?;
+        let object_score_logit = all.object_score_logits.flatten_all()?.to_vec1::<f32>()?[0];
+        let mut low_res = sel.masks;
+        if object_score_logit <= 0.0 {
+            low_res = Tensor::full(NO_OBJ_SCORE, low_res.shape(), &dev)?;
+        }
+        let single_mask_stability = if multimask {
+            None
+        } else {
+            Some(
+                self.image
+                    .mask_decoder
+                    .stability_scores(&all.masks.narrow(1, 0, 1)?)?
+                    .flatten_all()?
+                    .to_vec1::<f32>()?[0],
+            )
+        };
+        Ok(FrameCandidates {
+            iou: sel.iou_pred.flatten_all()?.to_vec1::<f32>()?,
+            all,
+            multimask,
+            low_res,
+            object_score_logit,
+            single_mask_stability,
+        })
+    }
+
+    /// Keeps candidate `chosen` of `cand`: its object pointer (from the matching SAM
+    /// output token) and its memory (`_encode_new_memory` on the frame's unconditioned
+    /// features; the mask binarized on prompted frames). `memory_mask` overrides the
+    /// low-res logits the memory is encoded from (the reference encodes a prompted
+    /// frame's memory from its hole-filled mask).
+    pub fn commit(
+        &self,
+        features: &ImageFeatures,
+        cand: &FrameCandidates,
+        chosen: usize,
+        is_prompted: bool,
+        memory_mask: Option<&Tensor>,
+    ) -> Result<FrameOutput> {
+        let n = cand.iou.len();
+        if chosen >= n {
+            return Err(Sam2Error::InvalidPrompt(format!(
+                "candidate {chosen} chosen among {n}"
+            )));
+        }
+        let low_res = cand.low_res.narrow(1, chosen, 1)?.squeeze(1)?.squeeze(0)?;
+        // SAM output token of the chosen mask: multimask tokens 1..=3, else the
+        // single-mask token (as `sam_output_tokens[:, 0]` of the reference)
+        let token_index = if cand.multimask
+            && self
+                .image
+                .mask_decoder
+                .config()
+                .use_multimask_token_for_obj_ptr
+        {
+            chosen + 1
+        } else {
+            0
+        };
+        let token = cand
+            .all
+            .mask_tokens_out
+            .narrow(1, token_index, 1)?
+            .squeeze(1)?;
+        let obj = Tensor::new(&[[cand.object_score_logit]], token.device())?;
+        let obj_ptr = self.memory.object_pointer(&token, &obj)?;
+        let mem_src = memory_mask.unwrap_or(&low_res);
+        let size = self.config().image_size;
+        let (lh, lw) = mem_src.dims2()?;
+        let high_res = crate::postprocess::resize_bilinear(
+            &mem_src.flatten_all()?.to_vec1::<f32>()?,
+            lw,
+            lh,
+            size,
+            size,
+        );
+        let high_res = Tensor::from_vec(high_res, (1, 1, size, size), token.device())?;
+        let enc = self.memory.encode_new_memory(
+            &self.memory_encoder,
+            &features.vision_features,
+            &high_res,
+            &obj,
+            is_prompted,
+        )?;
+        Ok(FrameOutput {
+            low_res,
+            obj_ptr,
+            memory_features: enc.vision_features.to_dtype(DType::BF16)?,
+            memory_pos_enc: enc.vision_pos_enc,
+            object_score_logit: cand.object_score_logit,
+            iou: cand.iou[chosen],
+        })
+    }
+}

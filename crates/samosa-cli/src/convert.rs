@@ -1,0 +1,39 @@
+//! `samosa convert`: a checkpoint (`.pt` as released) to `.safetensors`.
+
+use anyhow::{Context, Result};
+use sam2::{Checkpoint, Sam2Config, Sam2ImageModel};
+use std::path::PathBuf;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The checkpoint to read (`.pt` or `.safetensors`).
+    input: PathBuf,
+    /// Where to write the `.safetensors` file (default: beside the input).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let ckpt = Checkpoint::load(&args.input)?;
+    let variant = ckpt.detect_variant()?;
+    let expected = Sam2ImageModel::expected_tensors(&Sam2Config::official(variant))?;
+    ckpt.check_keys(variant.name(), &expected, sam2::model::is_video_only_key)?;
+    let out = args
+        .out
+        .unwrap_or_else(|| args.input.with_extension("safetensors"));
+    anyhow::ensure!(
+        out != args.input,
+        "--out {} would overwrite the input",
+        out.display()
+    );
+    ckpt.save_safetensors(&out)
+        .with_context(|| format!("writing {}", out.display()))?;
+    println!(
+        "{} (SAM 2.1 {}, {} tensors) -> {}",
+        args.input.display(),
+        variant.name(),
+        ckpt.tensors.len(),
+        out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,53 @@
+//! Pictures for people: a mask and a box drawn over a frame.
+
+use image::{Rgb, RgbImage};
+use samosa_geometry::BBox;
+
+const MASK_COLOR: [u8; 3] = [30, 144, 255];
+const BOX_COLOR: [u8; 3] = [255, 64, 32];
+
+/// The frame with `mask` (row-major, frame size) tinted at 50% and `bbox` outlined.
+pub fn draw_overlay(frame: &RgbImage, mask: Option<&[bool]>, bbox: Option<&BBox>) -> RgbImage {
+    let mut out = frame.clone();
+    let (w, h) = (out.width(), out.height());
+    if let Some(mask) = mask {
+        for (i, p) in out.pixels_mut().enumerate() {
+            if mask[i] {
+                for c in 0..3 {
+                    p.0[c] = ((p.0[c] as u16 + MASK_COLOR[c] as u16) / 2) as u8;
+                }
+            }
+        }
+    }
+    if let Some(b) = bbox {
+        if b.w > 0.0 && b.h > 0.0 && w > 0 && h > 0 {
+            let x0 = b.x.floor().clamp(0.0, (w - 1) as f64) as u32;
+            let y0 = b.y.floor().clamp(0.0, (h - 1) as f64) as u32;
+            let x1 = (b.x1().ceil() - 1.0).clamp(0.0, (w - 1) as f64) as u32;
+            let y1 = (b.y1().ceil() - 1.0).clamp(0.0, (h - 1) as f64) as u32;
+            let thickness = (w.max(h) / 300).max(1);
+            for t in 0..thickness {
+                for x in x0..=x1 {
+                    out.put_pixel(x, (y0 + t).min(y1), Rgb(BOX_COLOR));
+                    out.put_pixel(x, y1.saturating_sub(t).max(y0), Rgb(BOX_COLOR));
+                }
+                for y in y0..=y1 {
+                    out.put_pixel((x0 + t).min(x1), y, Rgb(BOX_COLOR));
+                    out.put_pixel(x1.saturating_sub(t).max(x0), y, Rgb(BOX_COLOR));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// A binary mask as an 8-bit PNG-ready image (0 / 255).
+pub fn mask_image(width: u32, height: u32, mask: &[bool]) -> image::GrayImage {
+    image::GrayImage::from_fn(width, height, |x, y| {
+        image::Luma([if mask[(y * width + x) as usize] {
+            255
+        } else {
+            0
+        }])
+    })
+}

@@ -1,0 +1,201 @@
+//! `samosa track`: one object through a folder of frames or a video, from a box on
+//! the first frame. Boxes are written and flushed frame by frame, so an interrupted
+//! run keeps every line written so far.
+
+use crate::device::DeviceArg;
+use crate::overlay::{draw_overlay, mask_image};
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use sam2::{parse_variant, FramePrompt, Sam2VideoModel};
+use samosa_frames::open_source;
+use samosa_geometry::BBox;
+use samosa_tracker::{Tracker, TrackerConfig};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Method {
+    /// SAM 2.1: highest predicted IoU, the prompted frame + the last 6 memories.
+    #[value(name = "sam2.1")]
+    Sam21,
+}
+
+#[derive(clap::Args)]
+#[command(group(clap::ArgGroup::new("input").required(true).args(["frames", "video"])))]
+#[command(group(clap::ArgGroup::new("init").required(true).args(["init_box", "init_gt"])))]
+pub struct Args {
+    /// SAM 2.1 checkpoint (`sam2.1_hiera_*.pt` as released, or `.safetensors`).
+    #[arg(long)]
+    checkpoint: PathBuf,
+    #[arg(long)]
+    variant: Option<String>,
+    /// A folder of JPEG/PNG frames, in natural order.
+    #[arg(long)]
+    frames: Option<PathBuf>,
+    /// A video (H.264 .mp4; other formats with the `ffmpeg` feature).
+    #[arg(long)]
+    video: Option<PathBuf>,
+    /// The object's box on the first frame, `x,y,w,h` in pixels.
+    #[arg(long, value_name = "X,Y,W,H")]
+    init_box: Option<String>,
+    /// Take the first frame's box from the first line of this ground-truth file.
+    #[arg(long)]
+    init_gt: Option<PathBuf>,
+    #[arg(long, value_enum, default_value = "sam2.1")]
+    method: Method,
+    /// One `x,y,w,h` line per frame (`0,0,0,0` where the object is judged absent).
+    #[arg(long)]
+    out: PathBuf,
+    /// Write each frame's mask as a PNG into this folder.
+    #[arg(long)]
+    masks: Option<PathBuf>,
+    /// Draw mask and box on each frame: a folder of PNGs, or one `.gif`.
+    #[arg(long)]
+    overlay: Option<PathBuf>,
+    /// Keep small holes in the masks (the reference fills up to 8 low-res pixels).
+    #[arg(long)]
+    no_fill_holes: bool,
+    /// Stop after this many frames.
+    #[arg(long)]
+    max_frames: Option<usize>,
+    #[arg(long, default_value = "cpu")]
+    device: DeviceArg,
+}
+
+enum Overlay {
+    Folder(PathBuf),
+    Gif(image::codecs::gif::GifEncoder<std::fs::File>),
+}
+
+impl Overlay {
+    fn open(path: &Path) -> Result<Self> {
+        if path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("gif"))
+        {
+            let f = std::fs::File::create(path)
+                .with_context(|| format!("creating {}", path.display()))?;
+            let mut enc = image::codecs::gif::GifEncoder::new_with_speed(f, 10);
+            enc.set_repeat(image::codecs::gif::Repeat::Infinite)?;
+            Ok(Overlay::Gif(enc))
+        } else {
+            std::fs::create_dir_all(path)
+                .with_context(|| format!("creating {}", path.display()))?;
+            Ok(Overlay::Folder(path.to_path_buf()))
+        }
+    }
+
+    fn add(&mut self, idx: usize, picture: image::RgbImage) -> Result<()> {
+        match self {
+            Overlay::Folder(dir) => {
+                let p = dir.join(format!("{idx:05}.png"));
+                picture
+                    .save(&p)
+                    .with_context(|| format!("writing {}", p.display()))?;
+            }
+            Overlay::Gif(enc) => {
+                let rgba = image::DynamicImage::ImageRgb8(picture).into_rgba8();
+                let delay = image::Delay::from_numer_denom_ms(80, 1);
+                enc.encode_frame(image::Frame::from_parts(rgba, 0, 0, delay))?;
+            }
+        }
+        Ok(())
+    }
+}
+
+fn first_box(args: &Args) -> Result<BBox> {
+    if let Some(s) = &args.init_box {
+        return s
+            .parse::<BBox>()
+            .map_err(|e| anyhow::anyhow!("--init-box: {e}"));
+    }
+    let path = args.init_gt.as_ref().expect("clap requires one of them");
+    let boxes = samosa_datasets::read_boxes(path)?;
+    Ok(boxes[0])
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let device = args.device.device()?;
+    let init = first_box(&args)?;
+    let input = args
+        .frames
+        .as_ref()
+        .or(args.video.as_ref())
+        .expect("clap requires one");
+    let mut source = open_source(input)?;
+    let (w, h) = source.frame_size();
+    let prompt = FramePrompt::from_box(init);
+    prompt
+        .validate(w, h)
+        .with_context(|| format!("the first frame of {}", input.display()))?;
+    let variant = match &args.variant {
+        Some(v) => Some(parse_variant(v).with_context(|| format!("--variant {v:?}"))?),
+        None => None,
+    };
+    if !args.checkpoint.exists() {
+        // same message as `segment`
+        crate::load_image_model(&args.checkpoint, variant, &device)?;
+    }
+    let model = Sam2VideoModel::from_checkpoint(&args.checkpoint, variant, &device)?;
+    let total = source
+        .len()
+        .map(|n| args.max_frames.map_or(n, |m| m.min(n)));
+    let config = TrackerConfig {
+        fill_hole_area: if args.no_fill_holes { 0 } else { 8 },
+        num_frames: total,
+    };
+    let mut tracker = match args.method {
+        Method::Sam21 => Tracker::sam21(&model, config),
+    };
+    let mut out = std::io::BufWriter::new(
+        std::fs::File::create(&args.out)
+            .with_context(|| format!("creating {}", args.out.display()))?,
+    );
+    if let Some(d) = &args.masks {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    let mut overlay = args.overlay.as_deref().map(Overlay::open).transpose()?;
+    let bar = ProgressBar::new(total.unwrap_or(0) as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} frames  {per_sec}  ETA {eta}  {msg}")
+            .unwrap(),
+    );
+    let mut n = 0usize;
+    while let Some(frame) = source.next_frame()? {
+        if args.max_frames.is_some_and(|m| n >= m) {
+            break;
+        }
+        let r = if n == 0 {
+            tracker.init(&frame.image, &prompt)?
+        } else {
+            tracker.step(&frame.image)?
+        };
+        // OTB/LaSOT convention: the first line is the given box
+        let line_box = if n == 0 {
+            init
+        } else {
+            r.bbox.unwrap_or(BBox::ZERO)
+        };
+        writeln!(out, "{line_box}")?;
+        out.flush()?;
+        if let Some(d) = &args.masks {
+            let p = d.join(format!("{n:05}.png"));
+            mask_image(w, h, &r.mask.pixels)
+                .save(&p)
+                .with_context(|| format!("writing {}", p.display()))?;
+        }
+        if let Some(o) = overlay.as_mut() {
+            o.add(
+                n,
+                draw_overlay(&frame.image, Some(&r.mask.pixels), r.bbox.as_ref()),
+            )?;
+        }
+        n += 1;
+        bar.inc(1);
+        bar.set_message(format!("object score {:+.2}", r.object_score_logit));
+    }
+    bar.finish_and_clear();
+    anyhow::ensure!(n > 0, "{}: no frames", input.display());
+    println!("{n} frames tracked -> {}", args.out.display());
+    Ok(())
+}

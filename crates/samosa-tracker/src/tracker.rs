@@ -1,0 +1,261 @@
+//! The tracking loop: one frame in, one result out.
+
+use crate::bank::{FrameRecord, MemoryBank};
+use crate::policy::{CandidateView, MaskPolicy, MemoryPolicy, Sam21};
+use candle_core::{Device, Tensor};
+use image::RgbImage;
+use sam2::postprocess::{fill_holes, logits_to_frame_mask, FrameMask};
+use sam2::preprocess::preprocess_frame;
+use sam2::{FramePrompt, Sam2Error, Sam2VideoModel};
+use samosa_geometry::{mask_to_box, BBox};
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrackerError {
+    #[error(transparent)]
+    Model(#[from] Sam2Error),
+    #[error(transparent)]
+    Candle(#[from] candle_core::Error),
+    #[error("step() called before init()")]
+    NotInitialized,
+    #[error("frame {frame} is {width}x{height}, the first frame was {first_width}x{first_height}")]
+    FrameSize {
+        frame: usize,
+        width: u32,
+        height: u32,
+        first_width: u32,
+        first_height: u32,
+    },
+}
+
+pub type Result<T> = std::result::Result<T, TrackerError>;
+
+#[derive(Debug, Clone)]
+pub struct TrackerConfig {
+    /// Fill background holes of at most this many low-res pixels in the output masks
+    /// (8 in the reference video predictor; 0 turns it off, as parity runs need).
+    pub fill_hole_area: usize,
+    /// The video length when known: the reference normalizes the object pointers'
+    /// temporal encoding by it. `None` for live streams (treated as long).
+    pub num_frames: Option<usize>,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        Self {
+            fill_hole_area: 8,
+            num_frames: None,
+        }
+    }
+}
+
+/// What one frame gave.
+#[derive(Debug, Clone)]
+pub struct FrameResult {
+    pub frame_idx: usize,
+    /// The object's box in frame pixels; `None` when judged absent or the mask is empty.
+    pub bbox: Option<BBox>,
+    /// The mask at frame size.
+    pub mask: FrameMask,
+    /// Predicted IoU of each candidate and which one was kept.
+    pub candidate_iou: Vec<f32>,
+    pub chosen: usize,
+    pub object_score_logit: f32,
+    /// The decoder judges the object present (object score logit > 0).
+    pub present: bool,
+}
+
+pub struct Tracker<'m> {
+    model: &'m Sam2VideoModel,
+    config: TrackerConfig,
+    mask_policy: Box<dyn MaskPolicy + 'm>,
+    memory_policy: Box<dyn MemoryPolicy + 'm>,
+    bank: MemoryBank,
+    next_frame: usize,
+    frame_size: Option<(u32, u32)>,
+    device: Device,
+}
+
+/// Boxes of each candidate's low-res mask `[1, M, 256, 256]`, in `image_size`² space.
+fn candidate_boxes(low_res: &Tensor, image_size: usize) -> Result<Vec<Option<BBox>>> {
+    let (_, m, h, w) = low_res.dims4()?;
+    let scale = image_size as f64 / w as f64;
+    (0..m)
+        .map(|i| {
+            let v = low_res.narrow(1, i, 1)?.flatten_all()?.to_vec1::<f32>()?;
+            let mask: Vec<bool> = v.iter().map(|&x| x > 0.0).collect();
+            Ok(mask_to_box(&mask, w, h).map(|b| b.scale(scale, image_size as f64 / h as f64)))
+        })
+        .collect()
+}
+
+impl<'m> Tracker<'m> {
+    pub fn new(
+        model: &'m Sam2VideoModel,
+        config: TrackerConfig,
+        mask_policy: Box<dyn MaskPolicy + 'm>,
+        memory_policy: Box<dyn MemoryPolicy + 'm>,
+    ) -> Self {
+        let bank = MemoryBank::new(memory_policy.history_len());
+        let device = model.image.no_mem_embed.device().clone();
+        Self {
+            model,
+            config,
+            mask_policy,
+            memory_policy,
+            bank,
+            next_frame: 0,
+            frame_size: None,
+            device,
+        }
+    }
+
+    /// The `sam2.1` method.
+    pub fn sam21(model: &'m Sam2VideoModel, config: TrackerConfig) -> Self {
+        let m = &model.config().memory;
+        let policy = Sam21::new(m.num_maskmem, m.max_obj_ptrs_in_encoder, config.num_frames);
+        Self::new(model, config, Box::new(policy.clone()), Box::new(policy))
+    }
+
+    pub fn bank(&self) -> &MemoryBank {
+        &self.bank
+    }
+
+    /// Starts (or restarts) tracking: `frame` is frame 0, prompted with `prompt` in
+    /// its pixels. All state of a previous video is dropped.
+    pub fn init(&mut self, frame: &RgbImage, prompt: &FramePrompt) -> Result<FrameResult> {
+        let (w, h) = frame.dimensions();
+        prompt.validate(w, h)?;
+        self.bank.clear();
+        self.mask_policy.reset();
+        self.frame_size = Some((w, h));
+        let size = self.model.config().image_size;
+        let feats = self
+            .model
+            .image
+            .encode_image(&preprocess_frame(frame, size, &self.device)?)?;
+        let prompts = prompt.to_model_prompts(w, h, size, &self.device)?;
+        let cand = self.model.candidates(
+            &feats,
+            Some((&prompts, prompt.num_points())),
+            &[],
+            &[],
+            self.config.num_frames,
+        )?;
+        let chosen = if cand.multimask { cand.argmax_iou() } else { 0 };
+        // the reference encodes the prompted frame's memory from its output mask,
+        // which has had its holes filled
+        let chosen_low = cand.low_res.narrow(1, chosen, 1)?.squeeze(1)?.squeeze(0)?;
+        let filled = self.filled(&chosen_low)?;
+        let output = self
+            .model
+            .commit(&feats, &cand, chosen, true, Some(&filled))?;
+        let record = self.record(0, output)?;
+        self.mask_policy.on_prompt(record.model_box);
+        let result = self.result(0, &filled, &cand.iou, chosen, cand.object_score_logit)?;
+        self.bank.prompted = Some(record);
+        self.next_frame = 1;
+        Ok(result)
+    }
+
+    /// Tracks the object into the next frame.
+    pub fn step(&mut self, frame: &RgbImage) -> Result<FrameResult> {
+        let (first_w, first_h) = self.frame_size.ok_or(TrackerError::NotInitialized)?;
+        let (w, h) = frame.dimensions();
+        let idx = self.next_frame;
+        if (w, h) != (first_w, first_h) {
+            return Err(TrackerError::FrameSize {
+                frame: idx,
+                width: w,
+                height: h,
+                first_width: first_w,
+                first_height: first_h,
+            });
+        }
+        let size = self.model.config().image_size;
+        let feats = self
+            .model
+            .image
+            .encode_image(&preprocess_frame(frame, size, &self.device)?)?;
+        let sel = self.memory_policy.select(idx, &self.bank);
+        let mut memories = Vec::with_capacity(sel.memories.len());
+        for &(f, t_pos) in &sel.memories {
+            if let Some(r) = self.bank.get(f) {
+                memories.push(r.output.spatial_memory(t_pos)?);
+            }
+        }
+        let pointers: Vec<_> = sel
+            .pointers
+            .iter()
+            .filter_map(|&f| {
+                self.bank
+                    .get(f)
+                    .map(|r| r.output.pointer(idx as i64 - f as i64))
+            })
+            .collect();
+        let cand =
+            self.model
+                .candidates(&feats, None, &memories, &pointers, self.config.num_frames)?;
+        let view = CandidateView {
+            frame_idx: idx,
+            iou: cand.iou.clone(),
+            boxes: candidate_boxes(&cand.low_res, size)?,
+            object_score_logit: cand.object_score_logit,
+        };
+        let chosen = self
+            .mask_policy
+            .choose(&view, &self.bank)
+            .min(cand.iou.len() - 1);
+        let output = self.model.commit(&feats, &cand, chosen, false, None)?;
+        let low = output.low_res.clone();
+        let record = self.record(idx, output)?;
+        self.bank.push(record);
+        self.next_frame += 1;
+        let filled = self.filled(&low)?;
+        self.result(idx, &filled, &cand.iou, chosen, cand.object_score_logit)
+    }
+
+    fn filled(&self, low_res: &Tensor) -> Result<Tensor> {
+        if self.config.fill_hole_area == 0 {
+            return Ok(low_res.clone());
+        }
+        let (h, w) = low_res.dims2()?;
+        let mut v = low_res.flatten_all()?.to_vec1::<f32>()?;
+        fill_holes(&mut v, w, h, self.config.fill_hole_area);
+        Ok(Tensor::from_vec(v, (h, w), low_res.device())?)
+    }
+
+    fn record(&self, frame_idx: usize, output: sam2::FrameOutput) -> Result<FrameRecord> {
+        let model_box = candidate_boxes(
+            &output.low_res.unsqueeze(0)?.unsqueeze(0)?,
+            self.model.config().image_size,
+        )?[0];
+        Ok(FrameRecord {
+            frame_idx,
+            output,
+            model_box,
+        })
+    }
+
+    fn result(
+        &self,
+        frame_idx: usize,
+        low_res: &Tensor,
+        iou: &[f32],
+        chosen: usize,
+        obj: f32,
+    ) -> Result<FrameResult> {
+        let (w, h) = self.frame_size.expect("set by init");
+        let mask = logits_to_frame_mask(low_res, w as usize, h as usize, 0)?;
+        let present = obj > 0.0;
+        let bbox = if present { mask.bbox() } else { None };
+        Ok(FrameResult {
+            frame_idx,
+            bbox,
+            mask,
+            candidate_iou: iou.to_vec(),
+            chosen,
+            object_score_logit: obj,
+            present,
+        })
+    }
+}

@@ -1,0 +1,155 @@
+//! Parity of the `sam2.1` tracker with the reference `SAM2VideoPredictor` (sam2 1.1.0,
+//! CPU) at the full sam2.1 hiera-tiny configuration: 12 real frames of OTB Crossing,
+//! prompted with frame 1's ground-truth box, seeded weights, hole filling off on both
+//! sides. Per frame: the chosen low-res mask logits and the stored memory features
+//! within 1e-3 relative max error, the same chosen candidate and presence decision,
+//! the object pointer, and box IoU ≥ 0.99. Fixture: `tools/fixtures_video.py`.
+
+use candle_core::{DType, Device};
+use sam2::{FramePrompt, Sam2Config, Sam2VideoModel, Variant};
+use sam2_testkit::{fixtures_dir, seeded_var_builder, shared_data_dir, Fixture};
+use samosa_geometry::BBox;
+use samosa_tracker::{Tracker, TrackerConfig};
+
+const FRAMES: usize = 12;
+const TOL: f64 = 1e-3;
+
+fn first(fx: &Fixture, key: &str) -> Vec<f32> {
+    fx.whole(key)
+        .to_dtype(DType::F32)
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap()
+}
+
+#[test]
+fn sam21_tracker_matches_the_reference_video_predictor() {
+    let fx = Fixture::load(fixtures_dir().join("video_tiny_crossing12.safetensors"));
+    let dev = Device::Cpu;
+    let model = Sam2VideoModel::new(
+        &Sam2Config::official(Variant::Tiny),
+        seeded_var_builder(2024, &dev),
+    )
+    .unwrap();
+    let config = TrackerConfig {
+        fill_hole_area: 0,
+        num_frames: Some(FRAMES),
+    };
+    let mut tracker = Tracker::sam21(&model, config);
+    let dir = shared_data_dir().join("sequences/otb/Crossing/img");
+    let mut worst: f64 = 0.0;
+    for t in 0..FRAMES {
+        let frame = samosa_frames::read_image(&dir.join(format!("{:04}.jpg", t + 1))).unwrap();
+        let r = if t == 0 {
+            tracker
+                .init(
+                    &frame,
+                    &FramePrompt::from_box(BBox::new(205.0, 151.0, 17.0, 50.0)),
+                )
+                .unwrap()
+        } else {
+            tracker.step(&frame).unwrap()
+        };
+        let rec = if t == 0 {
+            tracker.bank().prompted.as_ref().unwrap()
+        } else {
+            tracker.bank().get(t).unwrap()
+        };
+        let low = rec
+            .output
+            .low_res
+            .unsqueeze(0)
+            .unwrap()
+            .unsqueeze(0)
+            .unwrap();
+        let p_mask = fx.assert_close(&format!("f{t}.low_res"), &low, TOL);
+        let mem = rec.output.memory_features.to_dtype(DType::F32).unwrap();
+        let p_mem = fx.assert_close(&format!("f{t}.maskmem"), &mem, TOL);
+        worst = worst.max(p_mask.worst()).max(p_mem.worst());
+
+        let ref_iou = first(&fx, &format!("f{t}.iou"));
+        assert_eq!(
+            r.candidate_iou.len(),
+            ref_iou.len(),
+            "frame {t}: number of candidates"
+        );
+        for (a, b) in r.candidate_iou.iter().zip(&ref_iou) {
+            assert!(
+                (a - b).abs() <= 1e-3 * b.abs().max(1e-2),
+                "frame {t}: iou {a} vs {b}"
+            );
+        }
+        let ref_chosen = fx.whole(&format!("f{t}.chosen")).to_vec1::<i64>().unwrap()[0] as usize;
+        if r.candidate_iou.len() > 1 {
+            assert_eq!(r.chosen, ref_chosen, "frame {t}: chosen candidate");
+        }
+        let ref_obj = first(&fx, &format!("f{t}.obj"))[0];
+        assert_eq!(
+            r.present,
+            ref_obj > 0.0,
+            "frame {t}: presence ({} vs {ref_obj})",
+            r.object_score_logit
+        );
+        assert!(
+            (r.object_score_logit - ref_obj).abs() <= 1e-3 * ref_obj.abs().max(1.0),
+            "frame {t}: object score"
+        );
+        let ref_ptr = first(&fx, &format!("f{t}.obj_ptr"));
+        let ptr = rec
+            .output
+            .obj_ptr
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let absmax = ref_ptr.iter().fold(0f32, |m, v| m.max(v.abs()));
+        let err = ptr
+            .iter()
+            .zip(&ref_ptr)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0f32, f32::max)
+            / absmax;
+        assert!(
+            (err as f64) <= TOL,
+            "frame {t}: object pointer rel err {err}"
+        );
+
+        let rb = first(&fx, &format!("f{t}.box"));
+        let ref_box = BBox::new(rb[0] as f64, rb[1] as f64, rb[2] as f64, rb[3] as f64);
+        let ours = r.mask.bbox().unwrap_or_default();
+        let iou = if ref_box.area() == 0.0 && ours.area() == 0.0 {
+            1.0
+        } else {
+            ours.iou(&ref_box)
+        };
+        println!(
+            "frame {t}: mask logits {:.2e}, memory {:.2e}, pointer {:.2e}, box IoU {iou:.4}, chosen {} iou {:?}",
+            p_mask.rel_max_err, p_mem.rel_max_err, err, r.chosen, r.candidate_iou
+        );
+        assert!(iou >= 0.99, "frame {t}: box {ours} vs {ref_box} IoU {iou}");
+    }
+    println!("worst relative error over the clip: {worst:.2e}");
+}
+
+#[test]
+fn jpeg_decoding_matches_the_reference_pixels() {
+    // the reference reads frames with PIL; the parity above assumes both decoders agree
+    let ours =
+        samosa_frames::read_image(&shared_data_dir().join("sequences/otb/Crossing/img/0001.jpg"))
+            .unwrap();
+    let pil = sam2_testkit::crossing_frame_u8()
+        .flatten_all()
+        .unwrap()
+        .to_vec1::<u8>()
+        .unwrap();
+    let diff = ours
+        .as_raw()
+        .iter()
+        .zip(&pil)
+        .map(|(a, b)| (*a as i32 - *b as i32).abs())
+        .max()
+        .unwrap();
+    assert_eq!(diff, 0, "max difference {diff} levels");
+}

@@ -1,0 +1,79 @@
+"""Reference values for SAM 2.1 video tracking (SAM2VideoPredictor, sam2 1.1.0, CPU):
+the full sam2.1_hiera_t model with seeded weights on the first 12 frames of OTB
+Crossing (the JPEGs in ../shared/data/sequences/otb/Crossing/img, read and resized by
+the predictor itself with PIL), prompted with frame 1's ground-truth box, hole
+filling off. Per frame it stores the chosen low-res mask logits, the candidates'
+predicted IoUs, the object score, the object pointer, the memory features (as the
+predictor stores them, bf16) and the box of the frame-size mask.
+Writes tests/fixtures/video_tiny_crossing12.safetensors.
+    /work/venv/sam2ref/bin/python tools/fixtures_video.py
+"""
+import os
+import sys
+import tempfile
+
+import numpy as np
+import torch
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+import seeded  # noqa: E402
+
+SEED = 2024
+FRAMES = 12
+CROSSING = os.path.join(HERE, "../../shared/data/sequences/otb/Crossing/img")
+torch.set_grad_enabled(False)
+
+
+def main():
+    from sam2.build_sam import build_sam2_video_predictor
+
+    predictor = build_sam2_video_predictor(
+        "configs/sam2.1/sam2.1_hiera_t.yaml", ckpt_path=None, device="cpu")
+    seeded.fill_seeded(predictor, SEED)
+    predictor.eval()
+    # build_sam2_video_predictor appends fill_hole_area=8 after our overrides; on CPU the
+    # reference skips hole filling anyway (no CUDA extension) -- make it explicit
+    predictor.fill_hole_area = 0
+    heads = []
+    orig = predictor._forward_sam_heads
+
+    def record(*a, **k):
+        r = orig(*a, **k)
+        heads.append(r)
+        return r
+
+    predictor._forward_sam_heads = record
+    with tempfile.TemporaryDirectory() as d:
+        for i in range(FRAMES):
+            os.symlink(os.path.abspath(os.path.join(CROSSING, f"{i + 1:04d}.jpg")), os.path.join(d, f"{i:05d}.jpg"))
+        state = predictor.init_state(video_path=d)
+        x, y, w, h = 205.0, 151.0, 17.0, 50.0
+        predictor.add_new_points_or_box(state, frame_idx=0, obj_id=1, box=np.array([x, y, x + w, y + h], dtype=np.float32))
+        boxes = {}
+        for t, _, masks in predictor.propagate_in_video(state):
+            m = (masks[0, 0] > 0)
+            ys, xs = torch.nonzero(m, as_tuple=True)
+            boxes[t] = [0, 0, 0, 0] if len(xs) == 0 else [xs.min().item(), ys.min().item(),
+                                                         xs.max().item() + 1 - xs.min().item(), ys.max().item() + 1 - ys.min().item()]
+    assert len(heads) == FRAMES, len(heads)
+    out = {}
+    obj_out = state["output_dict_per_obj"][0]
+    for t in range(FRAMES):
+        o = obj_out["cond_frame_outputs"][t] if t == 0 else obj_out["non_cond_frame_outputs"][t]
+        low_res_multi, _, ious, low_res, _, obj_ptr, obj = heads[t]
+        seeded.compact(out, f"f{t}.low_res", low_res)
+        seeded.whole(out, f"f{t}.iou", ious)
+        seeded.whole(out, f"f{t}.obj", obj)
+        seeded.whole(out, f"f{t}.obj_ptr", obj_ptr)
+        seeded.whole(out, f"f{t}.chosen", torch.tensor([int(torch.argmax(ious[0]))], dtype=torch.int64))
+        seeded.compact(out, f"f{t}.maskmem", o["maskmem_features"].float())
+        seeded.whole(out, f"f{t}.box", torch.tensor(boxes[t], dtype=torch.float32))
+        print(t, "iou", ious.numpy().round(4), "obj", float(obj), "box", boxes[t])
+    path = os.path.join(HERE, "../tests/fixtures/video_tiny_crossing12.safetensors")
+    seeded.save(out, path)
+    print("wrote", path, os.path.getsize(path))
+
+
+if __name__ == "__main__":
+    main()
