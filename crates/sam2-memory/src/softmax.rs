@@ -3,7 +3,7 @@
 //! candle's `softmax_last_dim` calls the scalar `expf` for every element; at a full
 //! SAM 2.1 memory bank that is 4096 × 28,736 exponentials per layer. On CPU this
 //! computes the exponential with a polynomial (Cephes `expf`, under 4e-7 relative
-//! error on the range used) written so that the compiler vectorizes it, with AVX-512
+//! error on the range used, subnormal-free) written so that the compiler vectorizes it, with AVX-512
 //! or AVX2 chosen at run time, and folds in the attention scale. The normalization
 //! is left to the caller ([`exp_shifted_last_dim`]), which can apply it to the much
 //! smaller attention output instead of the score matrix.
@@ -15,13 +15,17 @@ use std::sync::Mutex;
 
 const LANES: usize = 16;
 
-/// `e^x` for `x ≤ 0` (inputs below −87 give `e^−87`, negligible in any sum with
-/// the row maximum's `e^0 = 1`). Branch-free integer tricks so that it vectorizes.
+/// `e^x` for `x ≤ 0`, flushed to exactly 0 below −60 (`e^−60` ≈ 9e-27 is invisible
+/// next to the row maximum's `e^0 = 1`): weights that tiny would otherwise make the
+/// following matmul produce subnormal products, which x86 computes many times slower.
+/// Branch-free integer tricks so that it vectorizes.
 #[inline(always)]
 fn exp_nonpositive(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const ROUND: f32 = 12_582_912.0; // 1.5 · 2^23: adding it rounds to an integer
-    let x = if x < -87.0 { -87.0 } else { x };
+    const FLUSH: f32 = -60.0;
+    let tiny = x < FLUSH;
+    let x = if tiny { FLUSH } else { x };
     let t = x * LOG2E + ROUND;
     let n = t - ROUND;
     // the integer n sits in the low mantissa bits of t
@@ -34,7 +38,12 @@ fn exp_nonpositive(x: f32) -> f32 {
     p = p * r + 0.166_666_65;
     p = p * r + 0.5;
     let y = p * r * r + r + 1.0;
-    y * f32::from_bits((ni.wrapping_add(127) as u32) << 23)
+    let e = y * f32::from_bits((ni.wrapping_add(127) as u32) << 23);
+    if tiny {
+        0.0
+    } else {
+        e
+    }
 }
 
 /// Overwrites `row` with `e^{scale·(x − max)}` and returns the sum.
@@ -158,14 +167,15 @@ mod tests {
     fn exp_is_accurate_on_the_softmax_range() {
         let mut worst = 0f64;
         for i in 0..200_000 {
-            let x = -(i as f32) * 87.0 / 200_000.0;
+            let x = -(i as f32) * 60.0 / 200_000.0;
             let want = (x as f64).exp();
             let rel = ((exp_nonpositive(x) as f64) - want).abs() / want;
             worst = worst.max(rel);
         }
         assert!(worst < 4e-7, "worst relative error {worst:e}");
         assert_eq!(exp_nonpositive(0.0), 1.0);
-        assert!(exp_nonpositive(-1e30) > 0.0 && exp_nonpositive(-1e30) < 1e-37);
+        assert_eq!(exp_nonpositive(-60.5), 0.0);
+        assert_eq!(exp_nonpositive(f32::NEG_INFINITY), 0.0);
     }
 
     #[test]
