@@ -85,11 +85,13 @@ fn transposed(t: &Tensor) -> Result<Vec<f32>> {
 
 /// `exp(x)` for f32 without a libm call, so the gate loop vectorizes:
 /// Cephes' `expf` (range reduction by ln 2, degree-5 polynomial; ~1 ulp),
-/// round-to-nearest by the 1.5·2²³ trick, inputs clamped to [−87, 88].
+/// round-to-nearest by the 1.5·2²³ trick. Inputs are clamped to [−80, 80] so no
+/// result is subnormal (slow on x86; saturated gates of pixel-scale inputs hit it);
+/// sigmoid and tanh are exactly 0/±1 there in f32 anyway.
 #[inline(always)]
 fn fast_exp(x: f32) -> f32 {
     const MAGIC: f32 = 12_582_912.0; // 1.5 · 2^23
-    let x = x.clamp(-87.0, 88.0);
+    let x = x.clamp(-80.0, 80.0);
     let t = x * std::f32::consts::LOG2_E + MAGIC;
     let n = t - MAGIC;
     let r = x - n * 0.693_359_4 + n * 2.121_944_4e-4;
@@ -281,8 +283,8 @@ mod tests {
 
     #[test]
     fn fast_exp_and_gates_match_libm() {
-        let mut x = -87.0f32;
-        while x < 88.0 {
+        let mut x = -80.0f32;
+        while x < 80.0 {
             let (a, b) = (fast_exp(x), x.exp());
             assert!(((a - b) / b).abs() < 4e-7, "exp({x}): {a} vs {b}");
             x += 0.0137;
