@@ -8,11 +8,14 @@
 use crate::config::{MemoryAttentionConfig, MemoryAttentionLayerConfig, RoPEAttentionConfig};
 use crate::error::{config_err, shape_err, value_err, Result};
 use crate::rope::AxialRope;
-use crate::softmax::exp_shifted_last_dim;
-use candle_core::{Module, Tensor};
+use crate::softmax::{exp_shifted_last_dim, online_exp_block};
+use candle_core::{DType, Module, Tensor};
 use candle_nn::{LayerNorm, Linear, VarBuilder};
 use sam2_decoder::nn::{layer_norm, Act};
 use sam2_decoder::transformer::Attention;
+
+/// Keys per block of the online softmax (one 64×64 memory frame).
+const KEY_BLOCK: usize = 4096;
 
 /// `softmax(q kᵀ / √d) v` for `q [B, h, Nq, d]`, `k`/`v [B, h, Nk, d]` (the
 /// decoder's `scaled_dot_product_attention`, reorganized for large key sets): over
@@ -26,11 +29,40 @@ pub fn chunked_attention(q: &Tensor, k: &Tensor, v: &Tensor, chunk: usize) -> Re
     let chunk = chunk.max(1);
     let (q, v) = (q.contiguous()?, v.contiguous()?);
     let kt = k.contiguous()?.t()?;
+    let nk = kt.dim(3)?;
+    let online = q.device().is_cpu() && q.dtype() == DType::F32 && nk > KEY_BLOCK;
     let block = |start: usize, len: usize| -> Result<Tensor> {
-        let scores = q.narrow(2, start, len)?.matmul(&kt)?;
-        // normalizing the [len, d] output rather than the [len, Nk] weights
-        let (weights, sums) = exp_shifted_last_dim(scores, scale)?;
-        Ok(weights.matmul(&v)?.broadcast_div(&sums)?)
+        let qc = q.narrow(2, start, len)?;
+        if !online {
+            let scores = qc.matmul(&kt)?;
+            // normalizing the [len, d] output rather than the [len, Nk] weights
+            let (weights, sums) = exp_shifted_last_dim(scores, scale)?;
+            return Ok(weights.matmul(&v)?.broadcast_div(&sums)?);
+        }
+        // Online softmax over key blocks (as flash attention): each matmul's operands
+        // and its score block stay small, and kᵀ is packed once per block for many queries.
+        let rows = qc.elem_count() / d;
+        let mut max = vec![f32::NEG_INFINITY; rows];
+        let (mut acc, mut total): (Option<Tensor>, Option<Tensor>) = (None, None);
+        let mut j = 0;
+        while j < nk {
+            let kl = KEY_BLOCK.min(nk - j);
+            let scores = qc.matmul(&kt.narrow(3, j, kl)?)?;
+            let (sums, corr) = online_exp_block(&scores, scale, &mut max)?;
+            let pv = scores.matmul(&v.narrow(2, j, kl)?)?;
+            (acc, total) = match (acc, total) {
+                (Some(a), Some(t)) => (
+                    Some((a.broadcast_mul(&corr)? + pv)?),
+                    Some((t.mul(&corr)? + sums)?),
+                ),
+                _ => (Some(pv), Some(sums)),
+            };
+            j += kl;
+        }
+        match (acc, total) {
+            (Some(a), Some(t)) => Ok(a.broadcast_div(&t)?),
+            _ => Err(value_err("attention keys", "no keys")),
+        }
     };
     if nq <= chunk {
         return block(0, nq);

@@ -198,4 +198,177 @@ mod tests {
             .unwrap();
         assert!(err < 1e-6, "max abs err {err}");
     }
+
+    /// Three key blocks through the online update give the softmax-weighted sum.
+    #[test]
+    fn online_blocks_match_softmax() {
+        let dev = Device::Cpu;
+        let x = (sam2_testkit::seeded_input(6, "s", &[4, 50], &dev).unwrap() * 30.0).unwrap();
+        let v = sam2_testkit::seeded_input(6, "v", &[50, 3], &dev).unwrap();
+        let want = candle_nn::ops::softmax_last_dim(&(&x * 0.5).unwrap())
+            .unwrap()
+            .matmul(&v)
+            .unwrap();
+        let mut max = vec![f32::NEG_INFINITY; 4];
+        let (mut acc, mut total): (Option<Tensor>, Option<Tensor>) = (None, None);
+        for (j, n) in [(0, 20), (20, 17), (37, 13)] {
+            let block = x.narrow(1, j, n).unwrap().contiguous().unwrap();
+            let (sums, corr) = online_exp_block(&block, 0.5, &mut max).unwrap();
+            let pv = block.matmul(&v.narrow(0, j, n).unwrap()).unwrap();
+            (acc, total) = match (acc, total) {
+                (Some(a), Some(t)) => (
+                    Some((a.broadcast_mul(&corr).unwrap() + pv).unwrap()),
+                    Some((t * corr).unwrap().add(&sums).unwrap()),
+                ),
+                _ => (Some(pv), Some(sums)),
+            };
+        }
+        let ours = acc.unwrap().broadcast_div(&total.unwrap()).unwrap();
+        let err = (ours - want)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(err < 1e-5, "max abs err {err}");
+    }
+}
+
+/// `(x, m) ↦ (e^{scale·x − m_new}, m_new, row sums, e^{m − m_new})` with
+/// `m_new = max(m, scale · rowmax(x))`: one block of an online softmax over key blocks.
+struct OnlineExp {
+    scale: f32,
+    /// In: running maxima (scaled). Out: updated.
+    max: Mutex<Vec<f32>>,
+    sums: Mutex<Vec<f32>>,
+    corr: Mutex<Vec<f32>>,
+}
+
+#[inline(always)]
+fn online_row(row: &mut [f32], scale: f32, m: &mut f32, sum: &mut f32, corr: &mut f32) {
+    let mut lanes = [f32::NEG_INFINITY; LANES];
+    let mut chunks = row.chunks_exact(LANES);
+    for c in &mut chunks {
+        for (l, &v) in lanes.iter_mut().zip(c) {
+            *l = if v > *l { v } else { *l };
+        }
+    }
+    let mut max = f32::NEG_INFINITY;
+    for &v in lanes.iter().chain(chunks.remainder()) {
+        max = if v > max { v } else { max };
+    }
+    let m_new = m.max(max * scale);
+    *corr = if *m == f32::NEG_INFINITY {
+        0.0
+    } else {
+        (*m - m_new).exp()
+    };
+    *m = m_new;
+    let mut s = [0f32; LANES];
+    let mut chunks = row.chunks_exact_mut(LANES);
+    for c in &mut chunks {
+        for (s, v) in s.iter_mut().zip(c.iter_mut()) {
+            *v = exp_nonpositive(*v * scale - m_new);
+            *s += *v;
+        }
+    }
+    let mut total: f32 = s.iter().sum();
+    for v in chunks.into_remainder() {
+        *v = exp_nonpositive(*v * scale - m_new);
+        total += *v;
+    }
+    *sum = total;
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn online_row_avx512(
+    row: &mut [f32],
+    scale: f32,
+    m: &mut f32,
+    sum: &mut f32,
+    corr: &mut f32,
+) {
+    online_row(row, scale, m, sum, corr)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn online_row_avx2(row: &mut [f32], scale: f32, m: &mut f32, sum: &mut f32, corr: &mut f32) {
+    online_row(row, scale, m, sum, corr)
+}
+
+impl candle_core::InplaceOp1 for OnlineExp {
+    fn name(&self) -> &'static str {
+        "online-exp-last-dim"
+    }
+
+    fn cpu_fwd(&self, storage: &mut CpuStorage, layout: &Layout) -> candle_core::Result<()> {
+        let (CpuStorage::F32(data), Some((start, end))) = (storage, layout.contiguous_offsets())
+        else {
+            candle_core::bail!("online exp needs a contiguous f32 tensor");
+        };
+        let dim = layout.dims().last().copied().unwrap_or(1).max(1);
+        let rows = (end - start) / dim;
+        let lock = |m: &Mutex<Vec<f32>>| m.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        let (mut max, mut sums, mut corr) = (lock(&self.max), vec![0f32; rows], vec![0f32; rows]);
+        if max.len() != rows {
+            candle_core::bail!("online exp: {} running maxima for {rows} rows", max.len());
+        }
+        let scale = self.scale;
+        let it = data[start..end]
+            .par_chunks_mut(dim)
+            .zip(max.par_iter_mut())
+            .zip(sums.par_iter_mut())
+            .zip(corr.par_iter_mut());
+        #[cfg(target_arch = "x86_64")]
+        {
+            if is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has the features the function was compiled for.
+                it.for_each(|(((r, m), s), c)| unsafe { online_row_avx512(r, scale, m, s, c) });
+            } else if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+                // SAFETY: as above.
+                it.for_each(|(((r, m), s), c)| unsafe { online_row_avx2(r, scale, m, s, c) });
+            } else {
+                it.for_each(|(((r, m), s), c)| online_row(r, scale, m, s, c));
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        it.for_each(|(((r, m), s), c)| online_row(r, scale, m, s, c));
+        *self.max.lock().unwrap_or_else(|e| e.into_inner()) = max;
+        *self.sums.lock().unwrap_or_else(|e| e.into_inner()) = sums;
+        *self.corr.lock().unwrap_or_else(|e| e.into_inner()) = corr;
+        Ok(())
+    }
+}
+
+/// One block of an online softmax (CPU, contiguous f32 `x [..., n]` only): with the
+/// running row maxima `max` (in units of `scale · x`, `−∞` before the first block),
+/// overwrites `x` with `e^{scale·x − m_new}` and returns `(row sums, e^{m_old − m_new})`
+/// as `[..., 1]` tensors, updating `max` to `m_new`.
+pub(crate) fn online_exp_block(
+    x: &Tensor,
+    scale: f64,
+    max: &mut Vec<f32>,
+) -> Result<(Tensor, Tensor)> {
+    let op = OnlineExp {
+        scale: scale as f32,
+        max: Mutex::new(std::mem::take(max)),
+        sums: Mutex::new(Vec::new()),
+        corr: Mutex::new(Vec::new()),
+    };
+    x.inplace_op1(&op)?;
+    *max = op.max.into_inner().unwrap_or_else(|e| e.into_inner());
+    let mut shape = x.dims().to_vec();
+    if let Some(last) = shape.last_mut() {
+        *last = 1;
+    }
+    let sums = op.sums.into_inner().unwrap_or_else(|e| e.into_inner());
+    let corr = op.corr.into_inner().unwrap_or_else(|e| e.into_inner());
+    Ok((
+        Tensor::from_vec(sums, shape.clone(), x.device())?,
+        Tensor::from_vec(corr, shape, x.device())?,
+    ))
 }
