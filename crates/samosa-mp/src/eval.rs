@@ -59,7 +59,7 @@ pub fn evaluate(
     let (mut n, mut iou, mut err) = (0usize, 0.0, 0.0);
     for (i, tr) in tracks.iter().enumerate() {
         let mut run = 0;
-        for t in 0..tr.boxes.len() {
+        for (t, seen) in observed[i].iter().enumerate().take(tr.boxes.len()) {
             if !tr.usable(t) {
                 run = 0;
                 continue;
@@ -78,7 +78,7 @@ pub fn evaluate(
                     }
                 }
             }
-            p.observe(&observed[i][t]);
+            p.observe(seen);
         }
     }
     let d = n.max(1) as f64;
