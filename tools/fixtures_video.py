@@ -1,13 +1,19 @@
 """Reference values for SAM 2.1 video tracking (SAM2VideoPredictor, sam2 1.1.0, CPU):
 the full sam2.1_hiera_t model with seeded weights on the first 12 frames of OTB
-Crossing (the JPEGs in ../shared/data/sequences/otb/Crossing/img, read and resized by
-the predictor itself with PIL), prompted with frame 1's ground-truth box, hole
+Crossing (../shared/data/sequences/otb/Crossing/img), prompted with frame 1's
+ground-truth box, hole
 filling off. Per frame it stores the chosen low-res mask logits, the candidates'
 predicted IoUs, the object score, the object pointer, the memory features (as the
 predictor stores them, bf16) and the box of the frame-size mask.
 Writes tests/fixtures/video_tiny_crossing12.safetensors.
+
+PIL's JPEG decoder and ours differ by a few levels, so the predictor is given the
+pixels our decoder produces: `cargo run -p samosa-frames --example extract_frames`
+writes them as PNG (lossless), saved under the .jpg names the predictor lists (PIL
+opens files by content); the predictor then resizes and normalizes them itself.
     /work/venv/sam2ref/bin/python tools/fixtures_video.py
 """
+import subprocess
 import os
 import sys
 import tempfile
@@ -44,9 +50,11 @@ def main():
         return r
 
     predictor._forward_sam_heads = record
-    with tempfile.TemporaryDirectory() as d:
+    with tempfile.TemporaryDirectory() as png, tempfile.TemporaryDirectory() as d:
+        subprocess.run(["cargo", "run", "-q", "-p", "samosa-frames", "--example", "extract_frames", "--",
+                        CROSSING, png, str(FRAMES)], check=True, cwd=os.path.join(HERE, ".."))
         for i in range(FRAMES):
-            os.symlink(os.path.abspath(os.path.join(CROSSING, f"{i + 1:04d}.jpg")), os.path.join(d, f"{i:05d}.jpg"))
+            os.rename(os.path.join(png, f"{i:05d}.png"), os.path.join(d, f"{i:05d}.jpg"))
         state = predictor.init_state(video_path=d)
         x, y, w, h = 205.0, 151.0, 17.0, 50.0
         predictor.add_new_points_or_box(state, frame_idx=0, obj_id=1, box=np.array([x, y, x + w, y + h], dtype=np.float32))

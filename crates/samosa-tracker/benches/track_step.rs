@@ -1,0 +1,158 @@
+//! Per-frame latency of the `sam2.1` track step at tiny/1024² on CPU once the bank is
+//! full (7 memories, 16 pointers), and the time of each module on that frame.
+//! Seeded weights, real Crossing frames (looped). The reference counterpart is
+//! `tools/bench_reference_track.py`; run both in the same session.
+//!
+//! `cargo bench -p samosa-tracker --bench track_step` (`TRACK_BENCH_FRAMES`, default 20).
+
+use candle_core::Device;
+use sam2::preprocess::preprocess_frame;
+use sam2::{FramePrompt, Sam2Config, Sam2VideoModel, Variant};
+use sam2_testkit::{seeded_var_builder, shared_data_dir};
+use samosa_geometry::BBox;
+use samosa_tracker::{MemoryPolicy, Sam21, Tracker, TrackerConfig};
+use std::time::Instant;
+
+fn main() {
+    let frames: usize = std::env::var("TRACK_BENCH_FRAMES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20);
+    let dev = Device::Cpu;
+    let model = Sam2VideoModel::new(
+        &Sam2Config::official(Variant::Tiny),
+        seeded_var_builder(2024, &dev),
+    )
+    .unwrap();
+    let dir = shared_data_dir().join("sequences/otb/Crossing/img");
+    let load =
+        |i: usize| samosa_frames::read_image(&dir.join(format!("{:04}.jpg", i % 120 + 1))).unwrap();
+    let mut tracker = Tracker::sam21(
+        &model,
+        TrackerConfig {
+            fill_hole_area: 8,
+            num_frames: None,
+        },
+    );
+    let t = Instant::now();
+    tracker
+        .init(
+            &load(0),
+            &FramePrompt::from_box(BBox::new(205.0, 151.0, 17.0, 50.0)),
+        )
+        .unwrap();
+    println!("frame 0 (prompted): {:.3} s", t.elapsed().as_secs_f64());
+    let mut full_bank = Vec::new();
+    for i in 1..frames {
+        let t = Instant::now();
+        tracker.step(&load(i)).unwrap();
+        let s = t.elapsed().as_secs_f64();
+        if i >= 16 {
+            full_bank.push(s);
+        }
+        println!(
+            "frame {i}: {s:.3} s (bank: {} frames, {:.1} MB of tensors)",
+            tracker.bank().len(),
+            tracker.bank().tensor_bytes() as f64 / 1e6
+        );
+    }
+    full_bank.sort_by(f64::total_cmp);
+    if !full_bank.is_empty() {
+        println!(
+            "track step at a full bank: median {:.3} s over {} frames",
+            full_bank[full_bank.len() / 2],
+            full_bank.len()
+        );
+    }
+
+    // the modules on one more frame, with the bank as it is now
+    let idx = frames;
+    let frame = load(idx);
+    let policy = Sam21::new(7, 16, None);
+    let sel = policy.select(idx, tracker.bank());
+    let memories: Vec<_> = sel
+        .memories
+        .iter()
+        .map(|&(f, t)| {
+            tracker
+                .bank()
+                .get(f)
+                .unwrap()
+                .output
+                .spatial_memory(t)
+                .unwrap()
+        })
+        .collect();
+    let pointers: Vec<_> = sel
+        .pointers
+        .iter()
+        .map(|&f| {
+            tracker
+                .bank()
+                .get(f)
+                .unwrap()
+                .output
+                .pointer(idx as i64 - f as i64)
+        })
+        .collect();
+    let time = |label: &str, f: &mut dyn FnMut()| {
+        f();
+        let mut v: Vec<f64> = (0..3)
+            .map(|_| {
+                let t = Instant::now();
+                f();
+                t.elapsed().as_secs_f64()
+            })
+            .collect();
+        v.sort_by(f64::total_cmp);
+        println!("{label}: median {:.3} s", v[1]);
+    };
+    let input = preprocess_frame(&frame, 1024, &dev).unwrap();
+    let feats = model.image.encode_image(&input).unwrap();
+    let tokens: usize = memories.len() * 4096 + pointers.len() * 4;
+    println!(
+        "bank: {} memories, {} pointers = {tokens} memory tokens",
+        memories.len(),
+        pointers.len()
+    );
+    time("preprocess (bicubic 1024² + normalize)", &mut || {
+        preprocess_frame(&frame, 1024, &dev).unwrap();
+    });
+    time("image encoder", &mut || {
+        model.image.encode_image(&input).unwrap();
+    });
+    let mut pix = None;
+    time("memory attention", &mut || {
+        pix = Some(
+            model
+                .memory
+                .condition_on_memory(
+                    &model.memory_attention,
+                    &feats.vision_features,
+                    &feats.vision_pos_enc,
+                    false,
+                    &memories,
+                    &pointers,
+                    None,
+                )
+                .unwrap(),
+        );
+    });
+    let pix = pix.unwrap();
+    let no_prompt = sam2_decoder::Prompts {
+        points: Some((
+            candle_core::Tensor::zeros((1, 1, 2), candle_core::DType::F32, &dev).unwrap(),
+            candle_core::Tensor::full(-1f32, (1, 1), &dev).unwrap(),
+        )),
+        ..Default::default()
+    };
+    time("mask decoder", &mut || {
+        model.image.decode(&pix, &feats, &no_prompt).unwrap();
+    });
+    let cand = model
+        .candidates(&feats, None, &memories, &pointers, None)
+        .unwrap();
+    time("memory encoder (commit)", &mut || {
+        model.commit(&feats, &cand, 0, false, None).unwrap();
+    });
+}

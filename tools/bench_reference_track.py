@@ -1,0 +1,69 @@
+"""Per-frame latency of the reference SAM2VideoPredictor (sam2 1.1.0, CPU, 2 threads)
+at tiny/1024² with seeded weights on Crossing frames, and per-module times once the
+memory bank is full; the counterpart of `cargo bench -p samosa-tracker --bench track_step`.
+    /work/venv/sam2ref/bin/python tools/bench_reference_track.py [frames]
+"""
+import collections
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+import torch
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+import seeded  # noqa: E402
+
+torch.set_num_threads(2)
+torch.set_grad_enabled(False)
+CROSSING = os.path.join(HERE, "../../shared/data/sequences/otb/Crossing/img")
+
+
+def main():
+    from sam2.build_sam import build_sam2_video_predictor
+
+    frames = int(sys.argv[1]) if len(sys.argv) > 1 else 20
+    p = build_sam2_video_predictor("configs/sam2.1/sam2.1_hiera_t.yaml", ckpt_path=None, device="cpu")
+    seeded.fill_seeded(p, 2024)
+    p.eval()
+    p.fill_hole_area = 0
+    timings = collections.defaultdict(list)
+
+    def timed(name, fn):
+        def wrap(*a, **k):
+            t = time.perf_counter()
+            r = fn(*a, **k)
+            timings[name].append(time.perf_counter() - t)
+            return r
+        return wrap
+
+    p.forward_image = timed("image encoder", p.forward_image)
+    p.memory_attention.forward = timed("memory attention", p.memory_attention.forward)
+    p.sam_mask_decoder.forward = timed("mask decoder", p.sam_mask_decoder.forward)
+    p._encode_new_memory = timed("memory encoder", p._encode_new_memory)
+    with tempfile.TemporaryDirectory() as d:
+        for i in range(frames):
+            os.symlink(os.path.abspath(os.path.join(CROSSING, f"{i % 120 + 1:04d}.jpg")), os.path.join(d, f"{i:05d}.jpg"))
+        state = p.init_state(video_path=d)
+        p.add_new_points_or_box(state, frame_idx=0, obj_id=1, box=np.array([205, 151, 222, 201], dtype=np.float32))
+        t = time.perf_counter()
+        per_frame = []
+        for _ in p.propagate_in_video(state):
+            now = time.perf_counter()
+            per_frame.append(now - t)
+            t = now
+    full = sorted(per_frame[17:])
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    for i, s in enumerate(per_frame):
+        print(f"frame {i}: {s:.3f} s")
+    if full:
+        print(f"track step at a full bank: median {full[len(full) // 2]:.3f} s over {len(full)} frames")
+    for name, v in timings.items():
+        tail = sorted(v[-3:])
+        print(f"{name}: median of the last 3 calls {tail[len(tail) // 2]:.3f} s")
+
+
+if __name__ == "__main__":
+    main()
