@@ -1,0 +1,141 @@
+//! The command line on wrong input: each error names the file and what was wrong,
+//! and nothing needs a checkpoint to say so.
+
+use std::process::Command;
+
+fn samosa(args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_samosa"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+const DEMO: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/demo/bedroom");
+
+fn demo_frame() -> String {
+    format!("{DEMO}/00000.jpg")
+}
+
+#[test]
+fn a_missing_checkpoint_says_what_to_download_and_where() {
+    let (ok, err) = samosa(&[
+        "segment",
+        "--checkpoint",
+        "/nowhere/sam2.1_hiera_tiny.pt",
+        "--image",
+        &demo_frame(),
+        "--box",
+        "75,67,73,135",
+        "--out",
+        "/tmp/samosa-cli-test-mask.png",
+    ]);
+    assert!(!ok);
+    assert!(err.contains("/nowhere/sam2.1_hiera_tiny.pt"), "{err}");
+    assert!(
+        err.contains("samosa weights fetch tiny") && err.contains("sam2.1_hiera_tiny.pt"),
+        "{err}"
+    );
+    assert!(!err.contains("Stack backtrace"), "{err}");
+    let (ok, err) = samosa(&[
+        "track",
+        "--checkpoint",
+        "/nowhere/sam2.1_hiera_tiny.pt",
+        "--frames",
+        DEMO,
+        "--init-box",
+        "75,67,73,135",
+        "--out",
+        "/tmp/samosa-cli-test-boxes.txt",
+    ]);
+    assert!(!ok);
+    assert!(err.contains("samosa weights fetch tiny"), "{err}");
+}
+
+#[test]
+fn bad_boxes_points_and_images_are_named() {
+    let args = |bx: &str, img: &str| -> (bool, String) {
+        samosa(&[
+            "segment",
+            "--checkpoint",
+            "/nowhere.pt",
+            "--image",
+            img,
+            "--box",
+            bx,
+            "--out",
+            "/tmp/x.png",
+        ])
+    };
+    let (_, err) = args("500,67,73,135", &demo_frame());
+    assert!(err.contains("outside the 480x270 image"), "{err}");
+    let (_, err) = args("75,67,0,135", &demo_frame());
+    assert!(err.contains("zero or negative size"), "{err}");
+    let (_, err) = args("75,67,73", &demo_frame());
+    assert!(err.contains("--box") && err.contains("found 3"), "{err}");
+    let (_, err) = args("75,67,73,135", "/nowhere/frame.jpg");
+    assert!(err.contains("/nowhere/frame.jpg"), "{err}");
+    let (_, err) = samosa(&[
+        "segment",
+        "--checkpoint",
+        "/nowhere.pt",
+        "--image",
+        &demo_frame(),
+        "--point",
+        "10,10,7",
+        "--out",
+        "/tmp/x.png",
+    ]);
+    assert!(err.contains("label \"7\""), "{err}");
+}
+
+#[test]
+fn track_names_an_empty_folder_and_a_box_outside_the_first_frame() {
+    let empty = std::env::temp_dir().join(format!("samosa-cli-empty-{}", std::process::id()));
+    std::fs::create_dir_all(&empty).unwrap();
+    let (ok, err) = samosa(&[
+        "track",
+        "--checkpoint",
+        "/nowhere.pt",
+        "--frames",
+        empty.to_str().unwrap(),
+        "--init-box",
+        "1,1,5,5",
+        "--out",
+        "/tmp/x.txt",
+    ]);
+    assert!(!ok);
+    assert!(err.contains(empty.to_str().unwrap()), "{err}");
+    let (_, err) = samosa(&[
+        "track",
+        "--checkpoint",
+        "/nowhere.pt",
+        "--frames",
+        DEMO,
+        "--init-box",
+        "600,10,5,5",
+        "--out",
+        "/tmp/x.txt",
+    ]);
+    assert!(err.contains("outside the 480x270 image"), "{err}");
+    let gt = std::env::temp_dir().join(format!("samosa-cli-gt-{}.txt", std::process::id()));
+    std::fs::write(&gt, "1,2,x,4\n").unwrap();
+    let (_, err) = samosa(&[
+        "track",
+        "--checkpoint",
+        "/nowhere.pt",
+        "--frames",
+        DEMO,
+        "--init-gt",
+        gt.to_str().unwrap(),
+        "--out",
+        "/tmp/x.txt",
+    ]);
+    assert!(
+        err.contains(gt.to_str().unwrap()) && err.contains("line 1"),
+        "{err}"
+    );
+}
