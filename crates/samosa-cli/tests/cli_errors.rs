@@ -135,7 +135,7 @@ fn track_names_an_empty_folder_and_a_box_outside_the_first_frame() {
         "/tmp/x.txt",
     ]);
     assert!(
-        err.contains(gt.to_str().unwrap()) && err.contains("line 1"),
+        err.contains(&format!("{}:1:", gt.display())) && err.contains("\"x\" is not a number"),
         "{err}"
     );
 }

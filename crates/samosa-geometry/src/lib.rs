@@ -18,7 +18,12 @@ pub struct BBox {
 }
 
 impl BBox {
-    pub const ZERO: BBox = BBox { x: 0.0, y: 0.0, w: 0.0, h: 0.0 };
+    pub const ZERO: BBox = BBox {
+        x: 0.0,
+        y: 0.0,
+        w: 0.0,
+        h: 0.0,
+    };
 
     pub fn new(x: f64, y: f64, w: f64, h: f64) -> Self {
         Self { x, y, w, h }
@@ -26,12 +31,22 @@ impl BBox {
 
     /// From corners `x0, y0, x1, y1`.
     pub fn from_xyxy(x0: f64, y0: f64, x1: f64, y1: f64) -> Self {
-        Self { x: x0, y: y0, w: x1 - x0, h: y1 - y0 }
+        Self {
+            x: x0,
+            y: y0,
+            w: x1 - x0,
+            h: y1 - y0,
+        }
     }
 
     /// From centre and size.
     pub fn from_cxcywh(cx: f64, cy: f64, w: f64, h: f64) -> Self {
-        Self { x: cx - w / 2.0, y: cy - h / 2.0, w, h }
+        Self {
+            x: cx - w / 2.0,
+            y: cy - h / 2.0,
+            w,
+            h,
+        }
     }
 
     pub fn x1(&self) -> f64 {
@@ -71,11 +86,20 @@ impl BBox {
     }
 
     pub fn scale(&self, sx: f64, sy: f64) -> Self {
-        Self { x: self.x * sx, y: self.y * sy, w: self.w * sx, h: self.h * sy }
+        Self {
+            x: self.x * sx,
+            y: self.y * sy,
+            w: self.w * sx,
+            h: self.h * sy,
+        }
     }
 
     pub fn translate(&self, dx: f64, dy: f64) -> Self {
-        Self { x: self.x + dx, y: self.y + dy, ..*self }
+        Self {
+            x: self.x + dx,
+            y: self.y + dy,
+            ..*self
+        }
     }
 
     /// The part of the box inside `[0, width] × [0, height]` (possibly empty).
@@ -166,7 +190,13 @@ impl BBox {
 
 /// CIoU's aspect-ratio consistency term v = 4/π²·(atan(w_b/h_b) − atan(w_a/h_a))².
 pub fn aspect_consistency(a: &BBox, b: &BBox) -> f64 {
-    let at = |bx: &BBox| if bx.h > 0.0 { (bx.w / bx.h).atan() } else { std::f64::consts::FRAC_PI_2 };
+    let at = |bx: &BBox| {
+        if bx.h > 0.0 {
+            (bx.w / bx.h).atan()
+        } else {
+            std::f64::consts::FRAC_PI_2
+        }
+    };
     let d = at(b) - at(a);
     4.0 / (std::f64::consts::PI * std::f64::consts::PI) * d * d
 }
@@ -198,7 +228,11 @@ pub fn area_similarity(a: &BBox, b: &BBox) -> f64 {
 /// pixel-edge coordinates (a single pixel at (3, 4) gives `[3, 4, 1, 1]`).
 /// `None` when the mask is empty.
 pub fn mask_to_box(mask: &[bool], width: usize, height: usize) -> Option<BBox> {
-    assert_eq!(mask.len(), width * height, "mask length must be width*height");
+    assert_eq!(
+        mask.len(),
+        width * height,
+        "mask length must be width*height"
+    );
     let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0usize, 0usize);
     for y in 0..height {
         let row = &mask[y * width..(y + 1) * width];
@@ -213,7 +247,12 @@ pub fn mask_to_box(mask: &[bool], width: usize, height: usize) -> Option<BBox> {
     if x0 == usize::MAX {
         return None;
     }
-    Some(BBox::from_xyxy(x0 as f64, y0 as f64, (x1 + 1) as f64, (y1 + 1) as f64))
+    Some(BBox::from_xyxy(
+        x0 as f64,
+        y0 as f64,
+        (x1 + 1) as f64,
+        (y1 + 1) as f64,
+    ))
 }
 
 /// Error from parsing a box written as `x,y,w,h`.
@@ -249,7 +288,9 @@ impl FromStr for BBox {
                 .parse()
                 .map_err(|_| ParseBoxError(format!("{p:?} is not a number (in {s:?})")))?;
             if !n.is_finite() {
-                return Err(ParseBoxError(format!("{p:?} is not a finite number (in {s:?})")));
+                return Err(ParseBoxError(format!(
+                    "{p:?} is not a finite number (in {s:?})"
+                )));
             }
             v[i] = n;
         }
@@ -336,9 +377,18 @@ mod tests {
 
     #[test]
     fn parse_and_print() {
-        assert_eq!("1,2,3,4".parse::<BBox>().unwrap(), BBox::new(1.0, 2.0, 3.0, 4.0));
-        assert_eq!("1\t2\t3.5\t4".parse::<BBox>().unwrap(), BBox::new(1.0, 2.0, 3.5, 4.0));
-        assert_eq!("1 2  3 4".parse::<BBox>().unwrap(), BBox::new(1.0, 2.0, 3.0, 4.0));
+        assert_eq!(
+            "1,2,3,4".parse::<BBox>().unwrap(),
+            BBox::new(1.0, 2.0, 3.0, 4.0)
+        );
+        assert_eq!(
+            "1\t2\t3.5\t4".parse::<BBox>().unwrap(),
+            BBox::new(1.0, 2.0, 3.5, 4.0)
+        );
+        assert_eq!(
+            "1 2  3 4".parse::<BBox>().unwrap(),
+            BBox::new(1.0, 2.0, 3.0, 4.0)
+        );
         assert!("1,2,3".parse::<BBox>().unwrap_err().0.contains("found 3"));
         assert!("1,2,x,4".parse::<BBox>().unwrap_err().0.contains("\"x\""));
         assert!("1,2,NaN,4".parse::<BBox>().is_err());
