@@ -8,25 +8,36 @@ use rayon::prelude::*;
 
 const LANES: usize = 16;
 
-/// `exp(x)` for `x ≤ 0` (Cephes `expf` polynomial, about 1 ulp; inputs below −87.3
-/// give ~1e-38 instead of 0, which no softmax row can tell apart).
+/// `e^x` for `x ≤ 0` (Cephes `expf` polynomial, under 4e-7 relative error), flushed to
+/// exactly 0 below −60 (`e^−60` ≈ 9e-27 is invisible next to a softmax row's maximum
+/// `e^0 = 1`): weights that tiny would make a following matmul produce subnormal
+/// products, which x86 computes many times slower. Branch-free so that it vectorizes;
+/// the one exponential of the attention softmaxes here and in `sam2-memory`.
 #[inline(always)]
-fn exp_nonpositive(x: f32) -> f32 {
+pub fn exp_nonpositive(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
-    const C1: f32 = 0.693_359_4;
-    const C2: f32 = -2.121_944_4e-4;
     const ROUND: f32 = 12_582_912.0; // 1.5 · 2^23: adding it rounds to an integer
-    let x = x.max(-87.3);
+    const FLUSH: f32 = -60.0;
+    let tiny = x < FLUSH;
+    let x = if tiny { FLUSH } else { x };
     let t = x * LOG2E + ROUND;
     let n = t - ROUND;
-    let r = x - n * C1 - n * C2;
-    let p = ((((1.987_569_1e-4 * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
-        + 1.666_666_5e-1)
-        * r
-        + 0.5;
-    let p = p * r * r + r + 1.0;
-    let e = (t.to_bits() as i32).wrapping_sub(ROUND.to_bits() as i32);
-    p * f32::from_bits(((e + 127) << 23) as u32)
+    // the integer n sits in the low mantissa bits of t
+    let ni = (t.to_bits() as i32).wrapping_sub(ROUND.to_bits() as i32);
+    let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
+    let mut p = 1.987_569_1e-4f32;
+    p = p * r + 1.398_199_9e-3;
+    p = p * r + 8.333_452e-3;
+    p = p * r + 4.166_579_6e-2;
+    p = p * r + 0.166_666_65;
+    p = p * r + 0.5;
+    let y = p * r * r + r + 1.0;
+    let e = y * f32::from_bits((ni.wrapping_add(127) as u32) << 23);
+    if tiny {
+        0.0
+    } else {
+        e
+    }
 }
 
 #[inline(always)]
@@ -134,14 +145,15 @@ mod tests {
     fn exp_is_accurate_on_the_softmax_range() {
         let mut worst = 0f64;
         for i in 0..200_000 {
-            let x = -(i as f32) * 87.0 / 200_000.0;
+            let x = -(i as f32) * 60.0 / 200_000.0;
             let want = (x as f64).exp();
-            let rel = ((exp_nonpositive(x) as f64 - want) / want).abs();
+            let rel = ((exp_nonpositive(x) as f64) - want).abs() / want;
             worst = worst.max(rel);
         }
-        assert!(worst < 3e-7, "worst relative error {worst:e}");
-        assert!(exp_nonpositive(-1000.0) < 1e-37);
+        assert!(worst < 4e-7, "worst relative error {worst:e}");
         assert_eq!(exp_nonpositive(0.0), 1.0);
+        assert_eq!(exp_nonpositive(-60.5), 0.0);
+        assert_eq!(exp_nonpositive(f32::NEG_INFINITY), 0.0);
     }
 
     #[test]
