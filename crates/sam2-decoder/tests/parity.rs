@@ -3,7 +3,7 @@
 //! weights, seeded inputs of the real shapes (64² image embedding, 256²/128²
 //! high-res features).
 
-use candle_core::{DType, Device, Tensor};
+use candle_core::{Device, Tensor};
 use sam2_decoder::{MaskDecoder, MaskDecoderConfig, PromptEncoder, Prompts};
 use sam2_testkit::{fixtures_dir, seeded_input, seeded_var_builder, Fixture};
 
@@ -83,24 +83,7 @@ fn prompt_encoder_matches_reference() {
 }
 
 fn assert_vec_close(name: &str, ours: &Tensor, reference: &Tensor) {
-    let a = ours.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-    let b = reference
-        .to_dtype(DType::F32)
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1::<f32>()
-        .unwrap();
-    assert_eq!(a.len(), b.len(), "{name} length");
-    let absmax = b.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-6);
-    let err = a
-        .iter()
-        .zip(&b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0f32, f32::max)
-        / absmax;
-    println!("parity {name}: rel max err {err:.3e} ours {a:?} ref {b:?}");
-    assert!((err as f64) <= TOL, "{name}: {err}");
+    sam2_testkit::assert_whole_close(name, ours, reference, TOL);
 }
 
 #[test]

@@ -58,24 +58,7 @@ fn mask_logits(dev: &Device) -> Tensor {
 }
 
 fn assert_vec_close(name: &str, ours: &Tensor, reference: &Tensor) {
-    let a = ours.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-    let b = reference
-        .to_dtype(DType::F32)
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .to_vec1::<f32>()
-        .unwrap();
-    assert_eq!(a.len(), b.len(), "{name} length");
-    let absmax = b.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-6);
-    let err = a
-        .iter()
-        .zip(&b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0f32, f32::max)
-        / absmax;
-    println!("parity {name}: rel max err {err:.3e}");
-    assert!((err as f64) <= TOL, "{name}: {err}");
+    sam2_testkit::assert_whole_close(name, ours, reference, TOL);
 }
 
 #[test]

@@ -226,6 +226,31 @@ impl Fixture {
     }
 }
 
+/// Compares two tensors stored whole (small outputs): relative max error
+/// `max |ours − ref| / max |ref|`, asserted `<= tol`; returns it.
+pub fn assert_whole_close(name: &str, ours: &Tensor, reference: &Tensor, tol: f64) -> f64 {
+    let flat = |t: &Tensor| -> Vec<f32> {
+        t.to_dtype(DType::F32)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap()
+    };
+    let (a, b) = (flat(ours), flat(reference));
+    assert_eq!(a.len(), b.len(), "{name} length");
+    let absmax = b.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-6);
+    let err = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0f32, f32::max)
+        / absmax;
+    println!("parity {name}: rel max err {err:.3e}");
+    assert!((err as f64) <= tol, "{name}: {err} exceeds {tol:e}");
+    err as f64
+}
+
 const IMG_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
 const IMG_STD: [f32; 3] = [0.229, 0.224, 0.225];
 

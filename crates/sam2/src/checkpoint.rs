@@ -225,6 +225,18 @@ impl Checkpoint {
         })
     }
 
+    /// [`Checkpoint::check_keys`] against `expected`, then a `VarBuilder` on `device`.
+    pub fn checked_var_builder(
+        &self,
+        model_name: &str,
+        expected: &BTreeMap<String, Vec<usize>>,
+        allowed_extra: impl Fn(&str) -> bool,
+        device: &Device,
+    ) -> Result<VarBuilder<'static>> {
+        self.check_keys(model_name, expected, allowed_extra)?;
+        Ok(self.var_builder(device))
+    }
+
     /// Writes all tensors to a `.safetensors` file.
     pub fn save_safetensors(&self, out: impl AsRef<Path>) -> Result<()> {
         candle_core::safetensors::save(&self.tensors, out.as_ref())?;

@@ -45,6 +45,11 @@ impl Sam2Config {
         }
     }
 
+    /// The variant's name, `(custom)` for other architectures.
+    pub fn name(&self) -> &'static str {
+        self.variant.map(|v| v.name()).unwrap_or("(custom)")
+    }
+
     /// Side of the image embedding, 64 for 1024² inputs.
     pub fn embedding_size(&self) -> usize {
         self.image_size / BACKBONE_STRIDE
@@ -141,10 +146,13 @@ impl Sam2ImageModel {
         config: &Sam2Config,
         device: &Device,
     ) -> Result<Self> {
-        let expected = Self::expected_tensors(config)?;
-        let name = config.variant.map(|v| v.name()).unwrap_or("(custom)");
-        ckpt.check_keys(name, &expected, is_video_only_key)?;
-        Self::new(config, ckpt.var_builder(device))
+        let vb = ckpt.checked_var_builder(
+            config.name(),
+            &Self::expected_tensors(config)?,
+            is_video_only_key,
+            device,
+        )?;
+        Self::new(config, vb)
     }
 
     /// Runs the image encoder on a preprocessed `[1, 3, 1024, 1024]` frame.

@@ -139,10 +139,13 @@ impl Sam2VideoModel {
         config: &Sam2Config,
         device: &Device,
     ) -> Result<Self> {
-        let expected = Self::expected_tensors(config)?;
-        let name = config.variant.map(|v| v.name()).unwrap_or("(custom)");
-        ckpt.check_keys(name, &expected, |_| false)?;
-        Self::new(config, ckpt.var_builder(device))
+        let vb = ckpt.checked_var_builder(
+            config.name(),
+            &Self::expected_tensors(config)?,
+            |_| false,
+            device,
+        )?;
+        Self::new(config, vb)
     }
 
     /// Memory conditioning, decoder and the candidates of one frame.

@@ -103,24 +103,11 @@ fn sam21_tracker_matches_the_reference_video_predictor() {
             (r.object_score_logit - ref_obj).abs() <= 1e-3 * ref_obj.abs().max(1.0),
             "frame {t}: object score"
         );
-        let ref_ptr = first(&fx, &format!("f{t}.obj_ptr"));
-        let ptr = rec
-            .output
-            .obj_ptr
-            .flatten_all()
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap();
-        let absmax = ref_ptr.iter().fold(0f32, |m, v| m.max(v.abs()));
-        let err = ptr
-            .iter()
-            .zip(&ref_ptr)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0f32, f32::max)
-            / absmax;
-        assert!(
-            (err as f64) <= TOL,
-            "frame {t}: object pointer rel err {err}"
+        let err = sam2_testkit::assert_whole_close(
+            &format!("f{t}.obj_ptr"),
+            &rec.output.obj_ptr,
+            &fx.whole(&format!("f{t}.obj_ptr")),
+            TOL,
         );
 
         let rb = first(&fx, &format!("f{t}.box"));
