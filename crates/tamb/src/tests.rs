@@ -12,18 +12,18 @@ fn frame(frame_idx: usize, iou: f32, obj: f32, motion: Option<f32>) -> FrameScor
 /// Frames 1..=12 of a scripted history; the comments give Eq. 8 with 0.3 weights.
 fn history() -> Vec<FrameScores> {
     vec![
-        frame(1, 0.95, 4.0, None),       // no MP yet: passes, score 0.3·0.95+0.3·0.982 = 0.5831
+        frame(1, 0.95, 4.0, None), // no MP yet: passes, score 0.3·0.95+0.3·0.982 = 0.5831
         frame(2, 0.90, 3.0, Some(0.80)), // 0.270+0.2857+0.240 = 0.7957
         frame(3, 0.40, 3.0, Some(0.90)), // IoU gate fails
         frame(4, 0.92, -1.0, Some(0.9)), // object gate fails (sigmoid 0.269)
-        frame(5, 0.93, 3.0, Some(0.0)),  // motion gate fails (S_m must be > 0)
+        frame(5, 0.93, 3.0, Some(0.0)), // motion gate fails (S_m must be > 0)
         frame(6, 0.99, 5.0, Some(0.95)), // 0.297+0.298+0.285 = 0.8800
         frame(7, 0.60, 1.0, Some(0.50)), // 0.180+0.2193+0.150 = 0.5493
         frame(8, 0.97, 5.0, Some(0.90)), // 0.291+0.298+0.270 = 0.8590
         frame(9, 0.55, 0.5, Some(0.20)), // 0.165+0.1868+0.060 = 0.4118
-        frame(10, 0.98, 4.0, Some(0.92)),// 0.294+0.2946+0.276 = 0.8646
-        frame(11, 0.70, 2.0, Some(0.60)),// 0.210+0.2642+0.180 = 0.6542
-        frame(12, 0.10, -5.0, Some(0.0)),// most recent: kept whatever its scores
+        frame(10, 0.98, 4.0, Some(0.92)), // 0.294+0.2946+0.276 = 0.8646
+        frame(11, 0.70, 2.0, Some(0.60)), // 0.210+0.2642+0.180 = 0.6542
+        frame(12, 0.10, -5.0, Some(0.0)), // most recent: kept whatever its scores
     ]
 }
 

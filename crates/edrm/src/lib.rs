@@ -1,0 +1,386 @@
+//! EDRM, the Error Detection-Recovery Module of SAMOSA (paper: "Error
+//! Detection-Recovery Module").
+//!
+//! A target prototype (TP) holds the last `T` reliable frames: their boxes
+//! (averaged) and their mask-pooled features (averaged). In detection mode the
+//! frame's chosen mask is compared with the TP; when it disagrees the TP is
+//! frozen and EDRM enters recovery mode, where it waits for a candidate that
+//! agrees with the TP on every cue, overrides the mask choice with it, resumes
+//! updating the TP and returns to detection.
+//!
+//! Two detection rules: the paper's (any of S_ar, S_a, S_s below σ) and the
+//! published code's (second differences of aspect and area, mask IoU with the
+//! last stored mask, cosine to the mean feature), see [`Detection`].
+//!
+//! Boxes may be in any pixel space (the tracker uses the 1024² model space):
+//! every cue is a ratio, the second differences excepted.
+
+use samosa_geometry::{area_similarity, aspect_similarity, BBox};
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+
+/// One mask as EDRM sees it: the chosen mask of a frame or a candidate.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Observation {
+    /// The mask's box; `None` for an empty mask.
+    pub bbox: Option<BBox>,
+    /// The mask-gated average of the frame's feature (`None`: empty mask).
+    pub feature: Option<Vec<f32>>,
+    /// The binarized mask, for the published rule's mask IoU (`None`: not given).
+    pub mask: Option<Vec<bool>>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Detection {
+    /// The paper: an error when any of S_ar, S_a, S_s against the TP is below
+    /// σ_ar, σ_a, σ_s.
+    Prototype,
+    /// The published code: an error when the mask IoU with the last stored mask
+    /// is below `sigma_mask_iou` (when > 0), or |Δ² of w/max(h,1)| over the two
+    /// stored boxes and the current one exceeds `max_second_difference`, or the
+    /// same for the area normalized by the area at t−2, or the cosine to the mean
+    /// stored feature is below σ_s (OR of all). Needs ≥ 1 stored mask and ≥ 2
+    /// stored boxes.
+    SecondDifference,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RecoveryPick {
+    /// The passing candidate with the highest S_ar + S_a + S_s.
+    Best,
+    /// The first passing candidate in the decoder's order.
+    First,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EdrmConfig {
+    /// Semantic cue: feature cosine S_s.
+    pub use_semantics: bool,
+    /// Geometric cues: aspect-ratio and area similarity S_ar, S_a (and the
+    /// published rule's second differences and mask IoU).
+    pub use_geometry: bool,
+    /// T: frames in the target prototype.
+    pub prototype_len: usize,
+    pub detection: Detection,
+    pub sigma_ar: f64,
+    pub sigma_a: f64,
+    pub sigma_s: f64,
+    /// Published rule: mask IoU with the last stored mask below this is an error
+    /// (0 turns the test off).
+    pub sigma_mask_iou: f64,
+    /// Published rule: the bound on |Δ²| of aspect and of normalized area.
+    pub max_second_difference: f64,
+    pub tau_ar: f64,
+    pub tau_a: f64,
+    pub tau_s: f64,
+    pub recovery_pick: RecoveryPick,
+    /// Forget the stored frames when a recovery happens (published code), so the
+    /// prototype restarts from the recovered frame.
+    pub clear_on_recovery: bool,
+}
+
+impl Default for EdrmConfig {
+    /// The paper: T = 5, σ_s = 0.10, τ_ar = τ_a = 0.40, τ_s = 0.60. σ_ar and σ_a
+    /// are not given: 0.30 and 0.15 lie just below the 0.1% quantiles of S_ar
+    /// (0.374) and S_a (0.186) of ground-truth boxes against the mean of their 5
+    /// predecessors over LaSOT train (2.8M frames, `tools/edrm_sigma_from_gt.py`),
+    /// so true motion almost never reads as an error.
+    fn default() -> Self {
+        Self {
+            use_semantics: true,
+            use_geometry: true,
+            prototype_len: 5,
+            detection: Detection::Prototype,
+            sigma_ar: 0.30,
+            sigma_a: 0.15,
+            sigma_s: 0.10,
+            sigma_mask_iou: 0.0,
+            max_second_difference: 10.0,
+            tau_ar: 0.40,
+            tau_a: 0.40,
+            tau_s: 0.60,
+            recovery_pick: RecoveryPick::Best,
+            clear_on_recovery: false,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    Detection,
+    Recovery,
+}
+
+/// Similarity of one mask to the target prototype.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Similarity {
+    pub aspect: f64,
+    pub area: f64,
+    pub semantic: f64,
+}
+
+/// What EDRM did on one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decision {
+    /// The candidate the frame keeps: the motion predictor's choice unless a
+    /// recovery overrode it.
+    pub chosen: usize,
+    /// An error was detected on this frame (EDRM entered recovery mode).
+    pub flagged: bool,
+    /// A candidate matched the prototype in recovery mode and was chosen.
+    pub recovered: bool,
+    /// The mode after this frame.
+    pub mode: Mode,
+}
+
+/// The target prototype and the detection/recovery state of one video.
+#[derive(Debug, Clone)]
+pub struct Edrm {
+    cfg: EdrmConfig,
+    boxes: VecDeque<BBox>,
+    features: VecDeque<Vec<f32>>,
+    last_mask: Option<Vec<bool>>,
+    mode: Mode,
+}
+
+pub fn cosine(a: &[f32], b: &[f32]) -> f64 {
+    let (mut ab, mut aa, mut bb) = (0f64, 0f64, 0f64);
+    for (x, y) in a.iter().zip(b) {
+        let (x, y) = (*x as f64, *y as f64);
+        ab += x * y;
+        aa += x * x;
+        bb += y * y;
+    }
+    if aa == 0.0 || bb == 0.0 {
+        0.0
+    } else {
+        ab / (aa.sqrt() * bb.sqrt())
+    }
+}
+
+fn mask_iou(a: &[bool], b: &[bool]) -> f64 {
+    let (mut inter, mut union) = (0usize, 0usize);
+    for (x, y) in a.iter().zip(b) {
+        inter += usize::from(*x && *y);
+        union += usize::from(*x || *y);
+    }
+    if union == 0 {
+        0.0
+    } else {
+        inter as f64 / union as f64
+    }
+}
+
+impl Edrm {
+    pub fn new(cfg: EdrmConfig) -> Self {
+        Self {
+            cfg,
+            boxes: VecDeque::new(),
+            features: VecDeque::new(),
+            last_mask: None,
+            mode: Mode::Detection,
+        }
+    }
+
+    pub fn config(&self) -> &EdrmConfig {
+        &self.cfg
+    }
+
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// Forgets the video.
+    pub fn reset(&mut self) {
+        self.clear();
+        self.mode = Mode::Detection;
+    }
+
+    fn clear(&mut self) {
+        self.boxes.clear();
+        self.features.clear();
+        self.last_mask = None;
+    }
+
+    /// Starts a video from its prompted frame's mask.
+    pub fn init(&mut self, prompted: &Observation) {
+        self.reset();
+        self.store(prompted);
+    }
+
+    /// The prototype's box (mean of the stored boxes) and feature (mean of the
+    /// stored features); `None` while nothing is stored.
+    pub fn prototype(&self) -> Option<(BBox, Option<Vec<f32>>)> {
+        if self.boxes.is_empty() {
+            return None;
+        }
+        let n = self.boxes.len() as f64;
+        let sum = self.boxes.iter().fold([0.0; 4], |mut s, b| {
+            for (si, v) in s.iter_mut().zip(b.xywh()) {
+                *si += v;
+            }
+            s
+        });
+        let bbox = BBox::new(sum[0] / n, sum[1] / n, sum[2] / n, sum[3] / n);
+        let feature = self.features.front().map(|first| {
+            let mut mean = vec![0f32; first.len()];
+            for f in &self.features {
+                for (m, v) in mean.iter_mut().zip(f) {
+                    *m += v;
+                }
+            }
+            let k = self.features.len() as f32;
+            mean.iter_mut().for_each(|m| *m /= k);
+            mean
+        });
+        Some((bbox, feature))
+    }
+
+    /// Similarity of `obs` to the prototype (all 0 for an empty mask).
+    pub fn similarity(&self, obs: &Observation) -> Option<Similarity> {
+        let (pbox, pfeat) = self.prototype()?;
+        let Some(b) = obs.bbox else {
+            return Some(Similarity {
+                aspect: 0.0,
+                area: 0.0,
+                semantic: 0.0,
+            });
+        };
+        let semantic = match (&obs.feature, &pfeat) {
+            (Some(f), Some(p)) => cosine(f, p),
+            _ => 0.0,
+        };
+        Some(Similarity {
+            aspect: aspect_similarity(&b, &pbox),
+            area: area_similarity(&b, &pbox),
+            semantic,
+        })
+    }
+
+    fn store(&mut self, obs: &Observation) {
+        let Some(b) = obs.bbox else { return };
+        let t = self.cfg.prototype_len.max(1);
+        if self.boxes.len() == t {
+            self.boxes.pop_front();
+        }
+        self.boxes.push_back(b);
+        if let Some(f) = &obs.feature {
+            if self.features.len() == t {
+                self.features.pop_front();
+            }
+            self.features.push_back(f.clone());
+        }
+        if obs.mask.is_some() {
+            self.last_mask = obs.mask.clone();
+        }
+    }
+
+    fn cues_enabled(&self) -> bool {
+        self.cfg.use_geometry || self.cfg.use_semantics
+    }
+
+    /// Whether the chosen mask `obs` is an error against what is stored.
+    pub fn is_error(&self, obs: &Observation) -> bool {
+        if !self.cues_enabled() || self.boxes.is_empty() {
+            return false;
+        }
+        let Some(b) = obs.bbox else {
+            return true;
+        };
+        let c = &self.cfg;
+        match c.detection {
+            Detection::Prototype => {
+                let s = self.similarity(obs).expect("boxes stored");
+                (c.use_geometry && (s.aspect < c.sigma_ar || s.area < c.sigma_a))
+                    || (c.use_semantics && s.semantic < c.sigma_s)
+            }
+            Detection::SecondDifference => {
+                if self.boxes.len() < 2 || self.last_mask.is_none() {
+                    return false;
+                }
+                let n = self.boxes.len();
+                let (b2, b1) = (self.boxes[n - 2], self.boxes[n - 1]);
+                let aspect = |b: &BBox| b.w / b.h.max(1.0);
+                let d2_aspect = aspect(&b) - 2.0 * aspect(&b1) + aspect(&b2);
+                let d2_area = (b.area() - 2.0 * b1.area() + b2.area()) / b2.area().max(1.0);
+                let geometry = c.use_geometry
+                    && (d2_aspect.abs() > c.max_second_difference
+                        || d2_area.abs() > c.max_second_difference
+                        || (c.sigma_mask_iou > 0.0
+                            && match (&obs.mask, &self.last_mask) {
+                                (Some(m), Some(last)) => mask_iou(m, last) < c.sigma_mask_iou,
+                                _ => false,
+                            }));
+                let semantics = c.use_semantics
+                    && match (&obs.feature, self.prototype().and_then(|p| p.1)) {
+                        (Some(f), Some(p)) => cosine(f, &p) < c.sigma_s,
+                        _ => true,
+                    };
+                geometry || semantics
+            }
+        }
+    }
+
+    fn passes_recovery(&self, s: &Similarity) -> bool {
+        let c = &self.cfg;
+        (!c.use_geometry || (s.aspect > c.tau_ar && s.area > c.tau_a))
+            && (!c.use_semantics || s.semantic > c.tau_s)
+    }
+
+    /// One tracked frame: `mp_choice` is the motion-guided choice among
+    /// `candidates`.
+    pub fn step(&mut self, mp_choice: usize, candidates: &[Observation]) -> Decision {
+        let mut decision = Decision {
+            chosen: mp_choice,
+            flagged: false,
+            recovered: false,
+            mode: self.mode,
+        };
+        match self.mode {
+            Mode::Detection => {
+                let Some(obs) = candidates.get(mp_choice) else {
+                    return decision;
+                };
+                if self.is_error(obs) {
+                    self.mode = Mode::Recovery;
+                    decision.flagged = true;
+                } else {
+                    self.store(obs);
+                }
+            }
+            Mode::Recovery => {
+                let mut pick: Option<(usize, f64)> = None;
+                for (i, obs) in candidates.iter().enumerate() {
+                    let Some(s) = self.similarity(obs) else { break };
+                    if obs.bbox.is_none() || !self.passes_recovery(&s) {
+                        continue;
+                    }
+                    let score = s.aspect + s.area + s.semantic;
+                    if pick.is_none_or(|(_, best)| score > best) {
+                        pick = Some((i, score));
+                    }
+                    if self.cfg.recovery_pick == RecoveryPick::First {
+                        break;
+                    }
+                }
+                if let Some((i, _)) = pick {
+                    if self.cfg.clear_on_recovery {
+                        self.clear();
+                    }
+                    self.store(&candidates[i]);
+                    self.mode = Mode::Detection;
+                    decision.chosen = i;
+                    decision.recovered = true;
+                }
+            }
+        }
+        decision.mode = self.mode;
+        decision
+    }
+}
+
+#[cfg(test)]
+mod tests;
