@@ -81,6 +81,7 @@ pub(crate) fn load_txt(root: &Path) -> Result<Vec<Sequence>, DatasetError> {
                 frames,
                 attributes,
                 video: None,
+                ..Default::default()
             })
         })
         .collect()
@@ -209,5 +210,6 @@ fn load_json_sequence(
         frames,
         attributes: Vec::new(),
         video,
+        ..Default::default()
     })
 }

@@ -63,6 +63,7 @@ pub(crate) fn load(root: &Path) -> Result<Vec<Sequence>, DatasetError> {
                 frames,
                 attributes: Vec::new(),
                 video: None,
+                ..Default::default()
             })
         })
         .collect()

@@ -8,16 +8,21 @@
 //! Annotation-only (the LaSOT toolkit's `annos`): `root/<seq>.txt` boxes and
 //! `root/absent/<seq>.txt` with one 0/1 per line, 1 = absent.
 //!
-//! Attributes: LaSOT's 14 per-sequence attributes are not part of either
-//! download; the two that the per-frame flags define are set: "Full Occlusion"
-//! and "Out-of-View" (official layout), "Absent" (annotation-only layout, which
-//! merges the two flags).
+//! Attributes: LaSOT's 14 per-sequence attributes ([`LASOT_ATTRIBUTES`]) are
+//! not in the dataset download; the LaSOT evaluation toolkit ships them as
+//! `annos/att/<seq>.txt`, one line of 14 comma-separated 0/1 flags in the
+//! order of its `att_name`. They are read from `root/att/<seq>.txt` in both
+//! layouts (the annotation-only layout *is* the toolkit's `annos` folder; for
+//! the official layout put or link the toolkit's `annos/att` in the dataset
+//! root). Without an `att` folder only the attributes that the per-frame flags
+//! define are set: "Full Occlusion" and "Out-of-View" (official layout),
+//! "Absent" (annotation-only layout, which merges the two flags).
 
 use std::path::{Path, PathBuf};
 
 use crate::frames::{list_images, take_frames};
 use crate::sequence::visibility;
-use crate::text::{check_len, read_boxes, read_flags};
+use crate::text::{check_len, read_boxes, read_flags, read_text};
 use crate::{file_name, file_stem, files_with_ext, sub_dirs, DatasetError, Sequence};
 
 /// Loads every sequence under `root`, or only those in `only` (a list file and its names).
@@ -26,17 +31,22 @@ pub(crate) fn load(
     only: Option<(&Path, &[String])>,
 ) -> Result<Vec<Sequence>, DatasetError> {
     let dirs = sequence_dirs(root)?;
+    let att_dir = root.join("att");
+    let att_dir = att_dir.is_dir().then_some(att_dir.as_path());
     let mut seqs = Vec::new();
     if !dirs.is_empty() {
         for dir in &dirs {
             if only.is_none_or(|(_, names)| names.contains(&file_name(dir))) {
-                seqs.push(load_official(dir)?);
+                seqs.push(with_toolkit_attributes(load_official(dir)?, att_dir)?);
             }
         }
     } else if root.join("absent").is_dir() {
         for file in files_with_ext(root, "txt")? {
             if only.is_none_or(|(_, names)| names.contains(&file_stem(&file))) {
-                seqs.push(load_annotation_only(root, &file)?);
+                seqs.push(with_toolkit_attributes(
+                    load_annotation_only(root, &file)?,
+                    att_dir,
+                )?);
             }
         }
     } else {
@@ -68,7 +78,7 @@ fn sequence_dirs(root: &Path) -> Result<Vec<PathBuf>, DatasetError> {
     for d in sub_dirs(root)? {
         if d.join("groundtruth.txt").is_file() {
             out.push(d);
-        } else if file_name(&d) != "absent" {
+        } else if file_name(&d) != "absent" && file_name(&d) != "att" {
             out.extend(
                 sub_dirs(&d)?
                     .into_iter()
@@ -109,6 +119,7 @@ fn load_official(dir: &Path) -> Result<Sequence, DatasetError> {
         frames,
         attributes,
         video: None,
+        ..Default::default()
     })
 }
 
@@ -130,7 +141,103 @@ fn load_annotation_only(root: &Path, boxes_file: &Path) -> Result<Sequence, Data
         frames: Vec::new(),
         attributes,
         video: None,
+        ..Default::default()
     })
+}
+
+/// LaSOT's 14 attributes, in the order of the flags in the toolkit's
+/// `annos/att/<seq>.txt` (`att_name` of `run_tracker_performance_evaluation.m`;
+/// "Aspect Ration Change" is spelt as there).
+pub const LASOT_ATTRIBUTES: [&str; 14] = [
+    "Illumination Variation",
+    "Partial Occlusion",
+    "Deformation",
+    "Motion Blur",
+    "Camera Motion",
+    "Rotation",
+    "Background Clutter",
+    "Viewpoint Change",
+    "Scale Variation",
+    "Full Occlusion",
+    "Fast Motion",
+    "Out-of-View",
+    "Low Resolution",
+    "Aspect Ration Change",
+];
+
+/// Replaces the flag-derived attributes by the toolkit's 14 when
+/// `att_dir/<seq>.txt` exists (a missing file for one sequence is an error:
+/// a partial attribute folder would silently skew every per-attribute score).
+fn with_toolkit_attributes(
+    mut seq: Sequence,
+    att_dir: Option<&Path>,
+) -> Result<Sequence, DatasetError> {
+    let Some(dir) = att_dir else {
+        return Ok(seq);
+    };
+    let path = dir.join(format!("{}.txt", seq.name));
+    if !path.is_file() {
+        return Err(DatasetError::layout(
+            &path,
+            format!(
+                "no attribute file for sequence {} (the att/ folder has files for other sequences)",
+                seq.name
+            ),
+        ));
+    }
+    seq.attributes = parse_attribute_flags(&path, &read_text(&path)?)?;
+    Ok(seq)
+}
+
+/// One line of 14 comma-separated 0/1 flags → the names of the set ones.
+pub(crate) fn parse_attribute_flags(path: &Path, text: &str) -> Result<Vec<String>, DatasetError> {
+    let lines: Vec<(usize, &str)> = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| (i + 1, l.trim()))
+        .filter(|(_, l)| !l.is_empty())
+        .collect();
+    let [(line, flags)] = lines.as_slice() else {
+        return Err(DatasetError::parse(
+            path,
+            lines.get(1).map_or(1, |(n, _)| *n),
+            format!(
+                "expected one line of {} attribute flags, found {} lines",
+                LASOT_ATTRIBUTES.len(),
+                lines.len()
+            ),
+        ));
+    };
+    let values: Vec<&str> = flags
+        .split(|c: char| c == ',' || c.is_whitespace())
+        .filter(|t| !t.is_empty())
+        .collect();
+    if values.len() != LASOT_ATTRIBUTES.len() {
+        return Err(DatasetError::parse(
+            path,
+            *line,
+            format!(
+                "expected {} attribute flags, found {}",
+                LASOT_ATTRIBUTES.len(),
+                values.len()
+            ),
+        ));
+    }
+    let mut out = Vec::new();
+    for (v, name) in values.iter().zip(LASOT_ATTRIBUTES) {
+        match *v {
+            "1" => out.push(name.to_string()),
+            "0" => {}
+            other => {
+                return Err(DatasetError::parse(
+                    path,
+                    *line,
+                    format!("expected a 0/1 attribute flag, found {other:?}"),
+                ))
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// The LaSOT test split (Protocol II, 280 sequences, 4 per class), used by

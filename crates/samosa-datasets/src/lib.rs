@@ -4,7 +4,7 @@
 //!
 //! | [`DatasetFormat`] | `FromStr` | layout under `root` |
 //! |---|---|---|
-//! | `Lasot` | `lasot`, `lasot-ext` | `<class>/<seq>/{groundtruth.txt, full_occlusion.txt, out_of_view.txt, img/}`, or the annotation-only `<seq>.txt` + `absent/<seq>.txt` |
+//! | `Lasot` | `lasot`, `lasot-ext` | `<class>/<seq>/{groundtruth.txt, full_occlusion.txt, out_of_view.txt, img/}`, or the annotation-only `<seq>.txt` + `absent/<seq>.txt`; optional `att/<seq>.txt` (the toolkit's 14 attribute flags) |
 //! | `LasotTest` | `lasot-test` | as `Lasot`, restricted to `root/testing_set.txt` or else the built-in 280-sequence test list |
 //! | `AntiUav410` | `antiuav410` | `<seq>.txt` (`x,y,w,h`, `0,0,0,0` = absent) + optional `att/<seq>.txt` |
 //! | `AntiUavJson` | `antiuav-json`, `antiuav-ir` | `<seq>/IR_label.json` (`exist`, `gt_rect`), Anti-UAV300/600/410 thermal |
@@ -12,7 +12,7 @@
 //! | `Otb` | `otb` | `<seq>/groundtruth_rect[.k].txt` + `img/` (+ optional `cfg.json`, `attrs.txt`) |
 //! | `OtbJson` | `otb-json` | a pysot-toolkit JSON file (`root` is the file, or a folder holding one `*.json`) |
 //! | `TrackingNet` | `trackingnet` | `<CHUNK>/anno/<seq>.txt` + `<CHUNK>/frames/<seq>/<i>.jpg` (test: first box only) |
-//! | `Got10k` | `got10k` | a split folder: `list.txt`, `<seq>/groundtruth.txt`, `absence.label`, images (test: first box only) |
+//! | `Got10k` | `got10k` | a split folder: `list.txt`, `<seq>/groundtruth.txt`, `absence.label`, `cover.label`, `meta_info.ini`, images (test: first box only) |
 //! | `DutAntiUav` | `dut-antiuav` | `Anti-UAV-Tracking-V0/<video>/*.jpg` + `Anti-UAV-Tracking-V0GT/<video>_gt.txt` |
 //!
 //! Every malformed input is a [`DatasetError`] naming the file and line.
@@ -34,7 +34,7 @@ use std::str::FromStr;
 
 pub use error::DatasetError;
 pub use frames::list_images;
-pub use lasot::LASOT_TEST_SEQUENCES;
+pub use lasot::{LASOT_ATTRIBUTES, LASOT_TEST_SEQUENCES};
 pub use sequence::Sequence;
 pub use text::read_boxes;
 

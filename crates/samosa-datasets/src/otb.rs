@@ -170,6 +170,7 @@ fn load_folder(dir: &Path, name: String, gt: &Path) -> Result<Sequence, DatasetE
         frames,
         attributes,
         video: None,
+        ..Default::default()
     })
 }
 
@@ -237,6 +238,7 @@ pub(crate) fn load_json(root: &Path) -> Result<Vec<Sequence>, DatasetError> {
                 frames,
                 attributes: v.attr,
                 video: None,
+                ..Default::default()
             })
         })
         .collect()

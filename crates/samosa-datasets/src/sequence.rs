@@ -29,6 +29,13 @@ pub struct Sequence {
     /// A video file holding the frames, when the layout ships videos
     /// (Anti-UAV300's `IR.mp4` / `RGB.mp4`).
     pub video: Option<PathBuf>,
+    /// Frame size `(width, height)` in pixels, when the layout records it
+    /// (GOT-10k's `meta_info.ini` `resolution`).
+    pub image_size: Option<(u32, u32)>,
+    /// GOT-10k's `cover.label` (same length as `boxes`): the visible share of
+    /// the target in ninths, 0 = not visible, 8 = fully visible. The GOT-10k
+    /// toolkit scores only frames with `cover > 0`.
+    pub cover: Option<Vec<u8>>,
 }
 
 impl Sequence {

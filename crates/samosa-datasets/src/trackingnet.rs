@@ -52,6 +52,7 @@ pub(crate) fn load(root: &Path) -> Result<Vec<Sequence>, DatasetError> {
                 frames,
                 attributes: Vec::new(),
                 video: None,
+                ..Default::default()
             });
         }
     }

@@ -381,3 +381,104 @@ fn dut_antiuav_nested_archives() {
     let e = err(DatasetFormat::DutAntiUav, t.path());
     assert!(e.contains("video01_gt.txt:2:"), "{e}");
 }
+
+#[test]
+fn got10k_meta_resolution_and_cover() {
+    let t = tempfile::tempdir().unwrap();
+    let s = t.path().join("GOT-10k_Val_000007");
+    write(&s.join("groundtruth.txt"), "1,2,3,4\n1,2,3,4\n1,2,3,4\n");
+    write(&s.join("absence.label"), "0\n0\n1\n");
+    write(&s.join("cover.label"), "8\n3\n0\n");
+    write(
+        &s.join("meta_info.ini"),
+        "[METAINFO]\nurl: https://youtu.be/x\nanno_fps: 10Hz\nresolution: (1280, 720)\n",
+    );
+    // annotations alone (no images): readable, nothing to track
+    let seqs = load_dataset(DatasetFormat::Got10k, t.path()).unwrap();
+    assert_eq!(seqs[0].image_size, Some((1280, 720)));
+    assert_eq!(seqs[0].cover.as_deref(), Some(&[8u8, 3, 0][..]));
+    assert_eq!(seqs[0].visible, [true, true, false]);
+    assert!(seqs[0].frames.is_empty());
+
+    write(&s.join("cover.label"), "8\n9\n0\n");
+    let e = err(DatasetFormat::Got10k, t.path());
+    assert!(e.contains("cover.label:2:") && e.contains("\"9\""), "{e}");
+    write(&s.join("cover.label"), "8\n3\n");
+    let e = err(DatasetFormat::Got10k, t.path());
+    assert!(e.contains("cover.label") && e.contains("2 entries"), "{e}");
+    write(&s.join("cover.label"), "8\n3\n0\n");
+    write(
+        &s.join("meta_info.ini"),
+        "[METAINFO]\nresolution: 1280x720\n",
+    );
+    let e = err(DatasetFormat::Got10k, t.path());
+    assert!(
+        e.contains("meta_info.ini:2:") && e.contains("1280x720"),
+        "{e}"
+    );
+    // some images, but fewer than boxes
+    write(
+        &s.join("meta_info.ini"),
+        "[METAINFO]\nresolution: (64, 48)\n",
+    );
+    images(&s, (1..=2).map(|i| format!("{i:08}.jpg")));
+    let e = err(DatasetFormat::Got10k, t.path());
+    assert!(e.contains("3 frames") && e.contains("only 2"), "{e}");
+}
+
+#[test]
+fn lasot_toolkit_attribute_files() {
+    let t = tempfile::tempdir().unwrap();
+    let root = t.path();
+    write(&root.join("cat-1.txt"), "1,2,3,4\n1,2,3,4\n");
+    write(&root.join("absent/cat-1.txt"), "0\n1\n");
+    write(&root.join("dog-2.txt"), "5,6,7,8\n");
+    write(&root.join("absent/dog-2.txt"), "0\n");
+    write(&root.join("att/cat-1.txt"), "0,1,0,0,0,1,0,0,1,0,0,0,1,0\n");
+    write(&root.join("att/dog-2.txt"), "0,0,0,0,0,0,0,0,0,1,0,1,0,1\n");
+    let seqs = load_dataset(DatasetFormat::Lasot, root).unwrap();
+    assert_eq!(
+        seqs[0].attributes,
+        [
+            "Partial Occlusion",
+            "Rotation",
+            "Scale Variation",
+            "Low Resolution"
+        ]
+    );
+    assert_eq!(
+        seqs[1].attributes,
+        ["Full Occlusion", "Out-of-View", "Aspect Ration Change"]
+    );
+    write(&root.join("att/dog-2.txt"), "0,0,0,0,0,0,0,0,0,1,0,1,0\n");
+    let e = err(DatasetFormat::Lasot, root);
+    assert!(
+        e.contains("att/dog-2.txt:1:") && e.contains("found 13"),
+        "{e}"
+    );
+    write(&root.join("att/dog-2.txt"), "0,0,0,0,0,0,0,0,0,1,0,1,0,2\n");
+    let e = err(DatasetFormat::Lasot, root);
+    assert!(e.contains("att/dog-2.txt:1:") && e.contains("\"2\""), "{e}");
+    fs::remove_file(root.join("att/dog-2.txt")).unwrap();
+    let e = err(DatasetFormat::Lasot, root);
+    assert!(
+        e.contains("att/dog-2.txt") && e.contains("no attribute file"),
+        "{e}"
+    );
+
+    // official layout, att/ beside the class folders
+    let o = tempfile::tempdir().unwrap();
+    lasot_official(o.path());
+    write(
+        &o.path().join("att/cat-1.txt"),
+        "1,0,0,0,0,0,0,0,0,0,0,0,0,0\n",
+    );
+    write(
+        &o.path().join("att/cat-3.txt"),
+        "0,0,0,0,0,0,0,0,0,0,1,0,0,0\n",
+    );
+    let seqs = load_dataset(DatasetFormat::Lasot, o.path()).unwrap();
+    assert_eq!(seqs.len(), 2);
+    assert_eq!(seqs[0].attributes, ["Illumination Variation"]);
+    assert_eq!(seqs[1].attributes, ["Fast Motion"]);
+}
