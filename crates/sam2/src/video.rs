@@ -46,8 +46,14 @@ pub struct FrameCandidates {
     /// replaced by [`NO_OBJ_SCORE`]).
     pub low_res: Tensor,
     pub object_score_logit: f32,
+    /// The object counts as present when its score logit is above this (0 in SAM
+    /// 2.1; SAMURAI and SAMOSA use −1): below it the masks are replaced by
+    /// [`NO_OBJ_SCORE`] and the object pointer by `no_obj_ptr`.
+    pub min_obj_score_logits: f32,
     /// Stability of the single-mask output (for prompted frames), else `None`.
     pub single_mask_stability: Option<f32>,
+    /// The memory-conditioned image feature the decoder read, `[1, 256, 64, 64]`.
+    pub conditioned_feature: Tensor,
 }
 
 impl FrameCandidates {
@@ -63,7 +69,7 @@ impl FrameCandidates {
     }
 
     pub fn object_present(&self) -> bool {
-        self.object_score_logit > 0.0
+        self.object_score_logit > self.min_obj_score_logits
     }
 }
 
@@ -165,6 +171,20 @@ impl Sam2VideoModel {
         pointers: &[ObjectPointer],
         num_frames: Option<usize>,
     ) -> Result<FrameCandidates> {
+        self.candidates_gated(features, prompt, memories, pointers, num_frames, 0.0)
+    }
+
+    /// [`Self::candidates`] with the object-presence threshold of SAMURAI's
+    /// `min_obj_score_logits` (SAM 2.1: 0).
+    pub fn candidates_gated(
+        &self,
+        features: &ImageFeatures,
+        prompt: Option<(&Prompts, usize)>,
+        memories: &[SpatialMemory],
+        pointers: &[ObjectPointer],
+        num_frames: Option<usize>,
+        min_obj_score_logits: f32,
+    ) -> Result<FrameCandidates> {
         let is_init = prompt.is_some();
         let pix = self.memory.condition_on_memory(
             &self.memory_attention,
@@ -200,7 +220,7 @@ impl Sam2VideoModel {
         let sel = self.image.mask_decoder.select_outputs(&all, multimask)?;
         let object_score_logit = all.object_score_logits.flatten_all()?.to_vec1::<f32>()?[0];
         let mut low_res = sel.masks;
-        if object_score_logit <= 0.0 {
+        if object_score_logit <= min_obj_score_logits {
             low_res = Tensor::full(NO_OBJ_SCORE, low_res.shape(), &dev)?;
         }
         let single_mask_stability = if multimask {
@@ -220,7 +240,9 @@ impl Sam2VideoModel {
             multimask,
             low_res,
             object_score_logit,
+            min_obj_score_logits,
             single_mask_stability,
+            conditioned_feature: pix,
         })
     }
 
@@ -263,7 +285,13 @@ impl Sam2VideoModel {
             .narrow(1, token_index, 1)?
             .squeeze(1)?;
         let obj = Tensor::new(&[[cand.object_score_logit]], token.device())?;
-        let obj_ptr = self.memory.object_pointer(&token, &obj)?;
+        // the pointer's presence gate is `min_obj_score_logits`; the memory
+        // encoder's `no_obj_embed_spatial` gate stays at 0, as in SAMURAI's code
+        let gated = Tensor::new(
+            &[[cand.object_score_logit - cand.min_obj_score_logits]],
+            token.device(),
+        )?;
+        let obj_ptr = self.memory.object_pointer(&token, &gated)?;
         let mem_src = memory_mask.unwrap_or(&low_res);
         let size = self.config().image_size;
         let (lh, lw) = mem_src.dims2()?;

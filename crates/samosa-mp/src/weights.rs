@@ -162,8 +162,14 @@ pub fn load_safetensors(path: &Path) -> Result<LearnedModel, WeightsError> {
         path: path.into(),
         source: e,
     })?;
+    load_safetensors_bytes(&bytes, path)
+}
+
+/// [`load_safetensors`] from bytes in memory (e.g. weights built into a binary);
+/// `path` names them in errors.
+pub fn load_safetensors_bytes(bytes: &[u8], path: &Path) -> Result<LearnedModel, WeightsError> {
     let (_, header) =
-        safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| WeightsError::Format {
+        safetensors::SafeTensors::read_metadata(bytes).map_err(|e| WeightsError::Format {
             path: path.into(),
             msg: format!("safetensors header: {e}"),
         })?;
@@ -193,7 +199,7 @@ pub fn load_safetensors(path: &Path) -> Result<LearnedModel, WeightsError> {
             msg: "must be positive".into(),
         });
     }
-    let tensors = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu).map_err(|e| {
+    let tensors = candle_core::safetensors::load_buffer(bytes, &Device::Cpu).map_err(|e| {
         WeightsError::Format {
             path: path.into(),
             msg: e.to_string(),

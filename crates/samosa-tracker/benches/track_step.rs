@@ -31,7 +31,7 @@ fn main() {
         &model,
         TrackerConfig {
             fill_hole_area: 8,
-            num_frames: None,
+            ..TrackerConfig::default()
         },
     );
     let t = Instant::now();

@@ -1,5 +1,6 @@
-//! What the tracker keeps between frames: the prompted frame's output and the
-//! outputs of the most recent frames, no more than the policy can still use.
+//! What the tracker keeps between frames: the prompted frame's output, the
+//! outputs of the most recent frames, and an archive of older frames that the
+//! memory policy may still pick; no more than the policy can use.
 
 use sam2::FrameOutput;
 use samosa_geometry::BBox;
@@ -12,39 +13,67 @@ pub struct FrameRecord {
     pub output: FrameOutput,
     /// The chosen mask's box in the 1024² model space (`None`: empty mask).
     pub model_box: Option<BBox>,
+    /// S_m of the chosen mask (IoU with the motion predictor's box), when known.
+    pub motion_score: Option<f32>,
 }
 
-/// The prompted frame plus a window of the latest frames, oldest first.
+/// The prompted frame, a window of the latest frames and an archive of older
+/// ones, each oldest first.
 #[derive(Debug, Default)]
 pub struct MemoryBank {
     pub prompted: Option<FrameRecord>,
     recent: VecDeque<FrameRecord>,
+    archive: VecDeque<FrameRecord>,
     capacity: usize,
+    archive_capacity: usize,
 }
 
 impl MemoryBank {
-    /// A bank keeping at most `capacity` frames besides the prompted one.
+    /// A bank keeping at most `capacity` recent frames besides the prompted one,
+    /// and no archive.
     pub fn new(capacity: usize) -> Self {
+        Self::with_archive(capacity, 0)
+    }
+
+    /// Also keeps up to `archive_capacity` frames that left the recent window and
+    /// were accepted by the `keep` test of [`Self::push`].
+    pub fn with_archive(capacity: usize, archive_capacity: usize) -> Self {
         Self {
             prompted: None,
             recent: VecDeque::with_capacity(capacity + 1),
+            archive: VecDeque::with_capacity(archive_capacity + 1),
             capacity,
+            archive_capacity,
         }
     }
 
     pub fn clear(&mut self) {
         self.prompted = None;
         self.recent.clear();
+        self.archive.clear();
     }
 
-    pub fn push(&mut self, record: FrameRecord) {
+    /// Adds the latest frame; a frame leaving the window goes to the archive when
+    /// `keep` accepts it.
+    pub fn push_keeping(&mut self, record: FrameRecord, keep: impl Fn(&FrameRecord) -> bool) {
         if self.capacity == 0 {
             return;
         }
         if self.recent.len() == self.capacity {
-            self.recent.pop_front();
+            let old = self.recent.pop_front().expect("full");
+            if self.archive_capacity > 0 && keep(&old) {
+                if self.archive.len() == self.archive_capacity {
+                    self.archive.pop_front();
+                }
+                self.archive.push_back(old);
+            }
         }
         self.recent.push_back(record);
+    }
+
+    /// Adds the latest frame, archiving nothing.
+    pub fn push(&mut self, record: FrameRecord) {
+        self.push_keeping(record, |_| false);
     }
 
     /// Recent (non-prompted) frames, oldest first.
@@ -52,18 +81,23 @@ impl MemoryBank {
         self.recent.iter()
     }
 
-    /// The record of `frame_idx`, prompted or recent.
+    /// Every stored frame but the prompted one (archive, then recent), oldest first.
+    pub fn unprompted(&self) -> impl DoubleEndedIterator<Item = &FrameRecord> {
+        self.archive.iter().chain(self.recent.iter())
+    }
+
+    /// The record of `frame_idx`, wherever it is stored.
     pub fn get(&self, frame_idx: usize) -> Option<&FrameRecord> {
         if let Some(p) = &self.prompted {
             if p.frame_idx == frame_idx {
                 return Some(p);
             }
         }
-        self.recent.iter().rev().find(|r| r.frame_idx == frame_idx)
+        self.unprompted().rev().find(|r| r.frame_idx == frame_idx)
     }
 
     pub fn len(&self) -> usize {
-        self.recent.len() + usize::from(self.prompted.is_some())
+        self.recent.len() + self.archive.len() + usize::from(self.prompted.is_some())
     }
 
     pub fn is_empty(&self) -> bool {
@@ -84,10 +118,6 @@ impl MemoryBank {
             .map(|t| t.elem_count() * t.dtype().size_in_bytes())
             .sum::<usize>()
         };
-        self.prompted
-            .iter()
-            .chain(self.recent.iter())
-            .map(one)
-            .sum()
+        self.prompted.iter().chain(self.unprompted()).map(one).sum()
     }
 }

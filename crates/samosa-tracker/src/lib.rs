@@ -4,7 +4,10 @@
 //! The tracker runs the model; two small policies make the decisions the methods
 //! differ in (see `policy`): which candidate mask a frame keeps (`MaskPolicy`) and
 //! which stored memories and object pointers a frame attends to (`MemoryPolicy`).
-//! SAM 2.1's own rules are [`policy::Sam21`].
+//! SAM 2.1's own rules are [`policy::Sam21`]; SAMURAI's and SAMOSA's are in
+//! `policy` too, configured by one [`MethodConfig`] ([`Tracker::from_config`]).
+//! The mask is chosen in [`selection`] (Eq. 5) and [`edrm`]; memories are
+//! picked by [`tamb`].
 //!
 //! ```no_run
 //! use samosa_tracker::{Tracker, TrackerConfig};
@@ -20,9 +23,17 @@
 //! ```
 
 pub mod bank;
+pub mod config;
+pub mod features;
+pub mod methods;
 pub mod policy;
+pub mod selection;
 pub mod tracker;
 
 pub use bank::{FrameRecord, MemoryBank};
-pub use policy::{CandidateView, MaskPolicy, MemoryPolicy, MemorySelection, Sam21};
+pub use config::{ConfigError, Method, MethodConfig, PRESETS};
+pub use policy::{
+    CandidateView, MaskChoice, MaskPolicy, MemoryPolicy, MemorySelection, Sam21, SamosaMask,
+    SamuraiMask, TambMemory,
+};
 pub use tracker::{FrameResult, Tracker, TrackerConfig, TrackerError};

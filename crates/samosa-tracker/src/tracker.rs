@@ -1,7 +1,9 @@
 //! The tracking loop: one frame in, one result out.
 
 use crate::bank::{FrameRecord, MemoryBank};
-use crate::policy::{CandidateView, MaskPolicy, MemoryPolicy, Sam21};
+use crate::config::MethodConfig;
+use crate::methods;
+use crate::policy::{CandidateView, MaskChoice, MaskPolicy, MemoryPolicy, Sam21};
 use candle_core::{Device, Tensor};
 use image::RgbImage;
 use sam2::postprocess::{fill_holes, logits_to_frame_mask, FrameMask};
@@ -17,6 +19,8 @@ pub enum TrackerError {
     Candle(#[from] candle_core::Error),
     #[error("step() called before init()")]
     NotInitialized,
+    #[error("motion predictor: {0}")]
+    MotionWeights(#[from] samosa_mp::WeightsError),
     #[error("frame {frame} is {width}x{height}, the first frame was {first_width}x{first_height}")]
     FrameSize {
         frame: usize,
@@ -35,8 +39,12 @@ pub struct TrackerConfig {
     /// (8 in the reference video predictor; 0 turns it off, as parity runs need).
     pub fill_hole_area: usize,
     /// The video length when known: the reference normalizes the object pointers'
-    /// temporal encoding by it. `None` for live streams (treated as long).
+    /// temporal encoding by it.
+    /// `None` for live streams (treated as long).
     pub num_frames: Option<usize>,
+    /// The object counts as present above this object-score logit (SAM 2.1: 0;
+    /// [`Tracker::from_config`] takes it from the method configuration).
+    pub min_obj_score_logits: f32,
 }
 
 impl Default for TrackerConfig {
@@ -44,6 +52,7 @@ impl Default for TrackerConfig {
         Self {
             fill_hole_area: 8,
             num_frames: None,
+            min_obj_score_logits: 0.0,
         }
     }
 }
@@ -60,8 +69,12 @@ pub struct FrameResult {
     pub candidate_iou: Vec<f32>,
     pub chosen: usize,
     pub object_score_logit: f32,
-    /// The decoder judges the object present (object score logit > 0).
+    /// The object is judged present (object score logit > `min_obj_score_logits`).
     pub present: bool,
+    /// What the mask policy decided and why (boxes in the 1024² model space).
+    pub choice: MaskChoice,
+    /// The motion predictor's box for this frame in frame pixels, when it had one.
+    pub predicted_box: Option<BBox>,
 }
 
 pub struct Tracker<'m> {
@@ -88,6 +101,22 @@ fn candidate_boxes(low_res: &Tensor, image_size: usize) -> Result<Vec<Option<BBo
         .collect()
 }
 
+fn view<'a>(
+    frame_idx: usize,
+    cand: &'a sam2::FrameCandidates,
+    boxes: &'a [Option<BBox>],
+) -> CandidateView<'a> {
+    CandidateView {
+        frame_idx,
+        multimask: cand.multimask,
+        iou: &cand.iou,
+        boxes,
+        object_score_logit: cand.object_score_logit,
+        masks: Some(&cand.low_res),
+        conditioned_feature: Some(&cand.conditioned_feature),
+    }
+}
+
 impl<'m> Tracker<'m> {
     pub fn new(
         model: &'m Sam2VideoModel,
@@ -95,7 +124,8 @@ impl<'m> Tracker<'m> {
         mask_policy: Box<dyn MaskPolicy + 'm>,
         memory_policy: Box<dyn MemoryPolicy + 'm>,
     ) -> Self {
-        let bank = MemoryBank::new(memory_policy.history_len());
+        let bank =
+            MemoryBank::with_archive(memory_policy.history_len(), memory_policy.archive_len());
         let device = model.image.no_mem_embed.device().clone();
         Self {
             model,
@@ -116,6 +146,25 @@ impl<'m> Tracker<'m> {
         Self::new(model, config, Box::new(policy.clone()), Box::new(policy))
     }
 
+    /// The tracker of a method configuration (`sam2.1`, `samurai`, `samosa` and
+    /// its presets and switches; see [`MethodConfig`]).
+    pub fn from_config(
+        model: &'m Sam2VideoModel,
+        config: TrackerConfig,
+        method: &MethodConfig,
+    ) -> Result<Self> {
+        let m = &model.config().memory;
+        let sam21 = Sam21::new(m.num_maskmem, m.max_obj_ptrs_in_encoder, config.num_frames);
+        let config = TrackerConfig {
+            min_obj_score_logits: method.min_obj_score_logits,
+            ..config
+        };
+        let large = model.config().variant == Some(sam2::Variant::Large);
+        let mask = methods::mask_policy(method, large)?;
+        let memory = methods::memory_policy(method, sam21);
+        Ok(Self::new(model, config, mask, memory))
+    }
+
     pub fn bank(&self) -> &MemoryBank {
         &self.bank
     }
@@ -134,14 +183,16 @@ impl<'m> Tracker<'m> {
             .image
             .encode_image(&preprocess_frame(frame, size, &self.device)?)?;
         let prompts = prompt.to_model_prompts(w, h, size, &self.device)?;
-        let cand = self.model.candidates(
+        let cand = self.model.candidates_gated(
             &feats,
             Some((&prompts, prompt.num_points())),
             &[],
             &[],
             self.config.num_frames,
+            self.config.min_obj_score_logits,
         )?;
         let chosen = if cand.multimask { cand.argmax_iou() } else { 0 };
+        let boxes = candidate_boxes(&cand.low_res, size)?;
         // the reference encodes the prompted frame's memory from its output mask,
         // which has had its holes filled
         let chosen_low = cand.low_res.narrow(1, chosen, 1)?.squeeze(1)?.squeeze(0)?;
@@ -149,9 +200,15 @@ impl<'m> Tracker<'m> {
         let output = self
             .model
             .commit(&feats, &cand, chosen, true, Some(&filled))?;
-        let record = self.record(0, output)?;
-        self.mask_policy.on_prompt(record.model_box);
-        let result = self.result(0, &filled, &cand.iou, chosen, cand.object_score_logit)?;
+        let record = self.record(0, output, None)?;
+        self.mask_policy.on_prompt(&view(0, &cand, &boxes), chosen);
+        let result = self.result(
+            0,
+            &filled,
+            &cand.iou,
+            MaskChoice::index(chosen),
+            cand.object_score_logit,
+        )?;
         self.bank.prompted = Some(record);
         self.next_frame = 1;
         Ok(result)
@@ -192,26 +249,29 @@ impl<'m> Tracker<'m> {
                     .map(|r| r.output.pointer(idx as i64 - f as i64))
             })
             .collect();
-        let cand =
-            self.model
-                .candidates(&feats, None, &memories, &pointers, self.config.num_frames)?;
-        let view = CandidateView {
-            frame_idx: idx,
-            iou: cand.iou.clone(),
-            boxes: candidate_boxes(&cand.low_res, size)?,
-            object_score_logit: cand.object_score_logit,
-        };
-        let chosen = self
+        let cand = self.model.candidates_gated(
+            &feats,
+            None,
+            &memories,
+            &pointers,
+            self.config.num_frames,
+            self.config.min_obj_score_logits,
+        )?;
+        let boxes = candidate_boxes(&cand.low_res, size)?;
+        let mut choice = self
             .mask_policy
-            .choose(&view, &self.bank)
-            .min(cand.iou.len() - 1);
-        let output = self.model.commit(&feats, &cand, chosen, false, None)?;
+            .choose(&view(idx, &cand, &boxes), &self.bank);
+        choice.index = choice.index.min(cand.iou.len() - 1);
+        let output = self
+            .model
+            .commit(&feats, &cand, choice.index, false, None)?;
         let low = output.low_res.clone();
-        let record = self.record(idx, output)?;
-        self.bank.push(record);
+        let record = self.record(idx, output, choice.motion_score)?;
+        let policy = &self.memory_policy;
+        self.bank.push_keeping(record, |r| policy.keep(r));
         self.next_frame += 1;
         let filled = self.filled(&low)?;
-        self.result(idx, &filled, &cand.iou, chosen, cand.object_score_logit)
+        self.result(idx, &filled, &cand.iou, choice, cand.object_score_logit)
     }
 
     fn filled(&self, low_res: &Tensor) -> Result<Tensor> {
@@ -224,7 +284,12 @@ impl<'m> Tracker<'m> {
         Ok(Tensor::from_vec(v, (h, w), low_res.device())?)
     }
 
-    fn record(&self, frame_idx: usize, output: sam2::FrameOutput) -> Result<FrameRecord> {
+    fn record(
+        &self,
+        frame_idx: usize,
+        output: sam2::FrameOutput,
+        motion_score: Option<f32>,
+    ) -> Result<FrameRecord> {
         let model_box = candidate_boxes(
             &output.low_res.unsqueeze(0)?.unsqueeze(0)?,
             self.model.config().image_size,
@@ -233,6 +298,7 @@ impl<'m> Tracker<'m> {
             frame_idx,
             output,
             model_box,
+            motion_score,
         })
     }
 
@@ -241,21 +307,26 @@ impl<'m> Tracker<'m> {
         frame_idx: usize,
         low_res: &Tensor,
         iou: &[f32],
-        chosen: usize,
+        choice: MaskChoice,
         obj: f32,
     ) -> Result<FrameResult> {
         let (w, h) = self.frame_size.expect("set by init");
         let mask = logits_to_frame_mask(low_res, w as usize, h as usize, 0)?;
-        let present = obj > 0.0;
+        let present = obj > self.config.min_obj_score_logits;
         let bbox = if present { mask.bbox() } else { None };
+        let size = self.model.config().image_size as f64;
         Ok(FrameResult {
             frame_idx,
             bbox,
             mask,
             candidate_iou: iou.to_vec(),
-            chosen,
+            chosen: choice.index,
             object_score_logit: obj,
             present,
+            predicted_box: choice
+                .predicted_box
+                .map(|b| b.scale(w as f64 / size, h as f64 / size)),
+            choice,
         })
     }
 }

@@ -17,6 +17,7 @@ fn record(frame_idx: usize) -> FrameRecord {
             iou: 0.9,
         },
         model_box: None,
+        motion_score: None,
     }
 }
 

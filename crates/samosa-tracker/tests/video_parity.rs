@@ -38,6 +38,7 @@ fn sam21_tracker_matches_the_reference_video_predictor() {
     let config = TrackerConfig {
         fill_hole_area: 0,
         num_frames: Some(FRAMES),
+        ..TrackerConfig::default()
     };
     let mut tracker = Tracker::sam21(&model, config);
     let dir = shared_data_dir().join("sequences/otb/Crossing/img");

@@ -109,7 +109,8 @@ impl TambConfig {
         }
     }
 
-    fn passes(&self, f: &FrameScores) -> bool {
+    /// Whether a frame passes the enabled gates.
+    pub fn passes(&self, f: &FrameScores) -> bool {
         (!self.use_iou || f.iou > self.mu_iou)
             && (!self.use_object || sigmoid(f.object_score_logit) > self.mu_obj)
             && (!self.use_motion || f.motion.is_none_or(|m| m > self.mu_m))

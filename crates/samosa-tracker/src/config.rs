@@ -1,0 +1,374 @@
+//! The method configuration: which tracking method, its modules and every
+//! threshold and weight, in one TOML document with the paper's defaults.
+//!
+//! A configuration starts from a preset (`sam2.1`, `samurai`, `samosa` — the
+//! paper's formulation —, `samosa_a`, `samosa_b` — the published code's two
+//! configurations), then a TOML file and `key=value` overrides are merged over
+//! it. Unknown keys are errors. [`MethodConfig::to_toml`] gives the effective
+//! configuration, which runs echo into their output.
+
+use edrm::{Detection, EdrmConfig, RecoveryPick};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use tamb::TambConfig;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Method {
+    /// SAM 2.1's own rules.
+    #[serde(rename = "sam2.1")]
+    Sam21,
+    /// SAMURAI: Kalman-filter-weighted mask choice, gated memory.
+    #[serde(rename = "samurai")]
+    Samurai,
+    /// SAMOSA: motion-predictor-guided mask choice, EDRM, TAMB.
+    #[serde(rename = "samosa")]
+    Samosa,
+}
+
+impl Method {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Method::Sam21 => "sam2.1",
+            Method::Samurai => "samurai",
+            Method::Samosa => "samosa",
+        }
+    }
+}
+
+/// The presets, by name.
+pub const PRESETS: [&str; 5] = ["sam2.1", "samurai", "samosa", "samosa_a", "samosa_b"];
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MotionBackend {
+    /// The shipped 4-layer LSTM (`weights/samosa_mp_lstm.safetensors`).
+    Lstm,
+    /// The shipped 7.3K-parameter MLP (`weights/samosa_mp_mlp.safetensors`).
+    Mlp,
+    /// SAMURAI's Kalman filter.
+    Kf,
+    /// Extended Kalman filter with a turn-rate model.
+    Ekf,
+    /// Constant velocity.
+    Cv,
+}
+
+/// SAMOSA's modules, each on or off (the module-wise ablation).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Modules {
+    /// Motion-predictor-guided mask selection (Eq. 5); off: highest S_IoU.
+    pub mp: bool,
+    pub edrm: bool,
+    /// Target-aware memory selection; off: SAM 2.1's last frames.
+    pub tamb: bool,
+}
+
+impl Default for Modules {
+    fn default() -> Self {
+        Self {
+            mp: true,
+            edrm: true,
+            tamb: true,
+        }
+    }
+}
+
+/// The motion predictor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MotionConfig {
+    pub backend: MotionBackend,
+    /// Weights for `lstm` / `mlp` (`samosa-mp` safetensors, or the authors' `.pth`);
+    /// default: the shipped ones, built into the binary.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub weights: Option<PathBuf>,
+    /// k: chosen boxes the history holds; the predictor guides the choice once
+    /// it is full (until then the highest S_IoU is chosen).
+    pub context_len: usize,
+    /// A chosen mask with S_IoU below this clears the history.
+    pub clear_below_iou: f32,
+}
+
+impl Default for MotionConfig {
+    fn default() -> Self {
+        Self {
+            backend: MotionBackend::Lstm,
+            weights: None,
+            context_len: 5,
+            clear_below_iou: 0.3,
+        }
+    }
+}
+
+/// Eq. 5: `α·S_IoU + β_AR·Sim(AR) + β_Area·Sim(Area) + γ·S_m`, each cue switchable
+/// (the component-wise ablation of MP).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SelectionConfig {
+    pub use_iou: bool,
+    pub use_geometry: bool,
+    pub use_motion: bool,
+    pub alpha: f64,
+    pub beta_ar: f64,
+    pub beta_area: f64,
+    pub gamma: f64,
+}
+
+impl Default for SelectionConfig {
+    fn default() -> Self {
+        Self {
+            use_iou: true,
+            use_geometry: true,
+            use_motion: true,
+            alpha: 0.85,
+            beta_ar: 0.15,
+            beta_area: 0.10,
+            gamma: 0.15,
+        }
+    }
+}
+
+/// SAMURAI's mask choice and memory gates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SamuraiConfig {
+    /// w in `w·IoU(KF box, candidate) + (1 − w)·S_IoU`; default 0.25, 0.15 for
+    /// the large model (SAMURAI's configs).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub kf_score_weight: Option<f64>,
+    /// Frames of stable tracking before the Kalman filter weighs in.
+    pub stable_frames_threshold: usize,
+    /// A frame is stable when the chosen S_IoU exceeds this.
+    pub stable_ious_threshold: f32,
+    /// Memory selection: the gates of SAMURAI's memory (`tamb` walk with gates only).
+    pub memory: TambConfig,
+}
+
+impl Default for SamuraiConfig {
+    fn default() -> Self {
+        Self {
+            kf_score_weight: None,
+            stable_frames_threshold: 15,
+            stable_ious_threshold: 0.3,
+            memory: TambConfig::samurai(15, 6),
+        }
+    }
+}
+
+/// Everything a tracking method decides with.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MethodConfig {
+    pub method: Method,
+    /// The preset this configuration started from.
+    pub preset: String,
+    /// The object counts as present above this object-score logit (SAM 2.1: 0;
+    /// SAMURAI and SAMOSA: −1).
+    pub min_obj_score_logits: f32,
+    #[serde(default)]
+    pub modules: Modules,
+    #[serde(default)]
+    pub mp: MotionConfig,
+    #[serde(default)]
+    pub selection: SelectionConfig,
+    #[serde(default)]
+    pub edrm: EdrmConfig,
+    #[serde(default)]
+    pub tamb: TambConfig,
+    #[serde(default)]
+    pub samurai: SamuraiConfig,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("unknown preset '{0}' (expected one of: sam2.1, samurai, samosa, samosa_a, samosa_b)")]
+    UnknownPreset(String),
+    #[error("{source_name}: {msg}")]
+    Invalid { source_name: String, msg: String },
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("--method {method} does not match preset '{preset}' (a {preset_method} preset)")]
+    MethodMismatch {
+        method: String,
+        preset: String,
+        preset_method: String,
+    },
+}
+
+impl MethodConfig {
+    /// A preset by name.
+    pub fn preset(name: &str) -> Result<Self, ConfigError> {
+        let samosa = |preset: &str| Self {
+            method: Method::Samosa,
+            preset: preset.into(),
+            min_obj_score_logits: -1.0,
+            modules: Modules::default(),
+            mp: MotionConfig::default(),
+            selection: SelectionConfig::default(),
+            edrm: EdrmConfig::default(),
+            tamb: TambConfig::default(),
+            samurai: SamuraiConfig::default(),
+        };
+        // the published code's EDRM and TAMB (see the crate docs of edrm, tamb)
+        let published = |preset: &str, mask_iou: f64, tau: (f64, f64, f64), pick| {
+            let mut c = samosa(preset);
+            c.edrm = EdrmConfig {
+                detection: Detection::SecondDifference,
+                sigma_mask_iou: mask_iou,
+                sigma_s: 0.1,
+                tau_a: tau.0,
+                tau_ar: tau.1,
+                tau_s: tau.2,
+                recovery_pick: pick,
+                clear_on_recovery: true,
+                ..EdrmConfig::default()
+            };
+            c.tamb = TambConfig::published();
+            c
+        };
+        Ok(match name {
+            "sam2.1" => Self {
+                method: Method::Sam21,
+                min_obj_score_logits: 0.0,
+                ..samosa("sam2.1")
+            },
+            "samurai" => Self {
+                method: Method::Samurai,
+                ..samosa("samurai")
+            },
+            "samosa" => samosa("samosa"),
+            "samosa_a" => published("samosa_a", 0.0, (0.1, 0.1, 0.4), RecoveryPick::First),
+            "samosa_b" => published("samosa_b", 0.05, (0.4, 0.4, 0.6), RecoveryPick::Best),
+            other => return Err(ConfigError::UnknownPreset(other.into())),
+        })
+    }
+
+    /// The default preset of a method.
+    pub fn for_method(method: Method) -> Self {
+        Self::preset(method.name()).expect("method names are presets")
+    }
+
+    /// `--method`, `--preset`, `--config FILE` and `--set key=value` together: the
+    /// preset (given, or named by the file's `preset` key, or the method's
+    /// own), then the file, then the overrides in order.
+    pub fn resolve(
+        method: Option<Method>,
+        preset: Option<&str>,
+        file: Option<&Path>,
+        overrides: &[String],
+    ) -> Result<Self, ConfigError> {
+        let file_table = match file {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|e| ConfigError::Io {
+                    path: p.into(),
+                    source: e,
+                })?;
+                let table: toml::Table =
+                    toml::from_str(&text).map_err(|e| ConfigError::Invalid {
+                        source_name: p.display().to_string(),
+                        msg: e.to_string(),
+                    })?;
+                Some((p.display().to_string(), table))
+            }
+            None => None,
+        };
+        let file_preset = file_table
+            .as_ref()
+            .and_then(|(_, t)| t.get("preset"))
+            .and_then(|v| v.as_str())
+            .map(str::to_string);
+        let preset_name = preset
+            .map(str::to_string)
+            .or(file_preset)
+            .unwrap_or_else(|| method.unwrap_or(Method::Sam21).name().to_string());
+        let base = Self::preset(&preset_name)?;
+        if let Some(m) = method {
+            if m != base.method {
+                return Err(ConfigError::MethodMismatch {
+                    method: m.name().into(),
+                    preset: preset_name,
+                    preset_method: base.method.name().into(),
+                });
+            }
+        }
+        let mut value = toml::Value::try_from(&base).expect("configs serialize");
+        if let Some((name, table)) = file_table {
+            merge(&mut value, toml::Value::Table(table));
+            check(&value, &name)?;
+        }
+        for o in overrides {
+            let patch = parse_override(o)?;
+            merge(&mut value, patch);
+            check(&value, &format!("--set {o}"))?;
+        }
+        let mut config: Self = check(&value, "the configuration")?;
+        config.preset = preset_name;
+        Ok(config)
+    }
+
+    /// The effective configuration as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("configs serialize")
+    }
+
+    /// Writes [`Self::to_toml`] to `path`.
+    pub fn write_toml(&self, path: &Path) -> std::io::Result<()> {
+        std::fs::write(path, self.to_toml())
+    }
+}
+
+fn check(value: &toml::Value, source_name: &str) -> Result<MethodConfig, ConfigError> {
+    value
+        .clone()
+        .try_into::<MethodConfig>()
+        .map_err(|e| ConfigError::Invalid {
+            source_name: source_name.into(),
+            msg: e.to_string().trim().to_string(),
+        })
+}
+
+/// `a.b.c=value` as the table `{a = {b = {c = value}}}`; the value is TOML (a
+/// bare word that is not TOML is taken as a string).
+fn parse_override(o: &str) -> Result<toml::Value, ConfigError> {
+    let invalid = |msg: String| ConfigError::Invalid {
+        source_name: format!("--set {o}"),
+        msg,
+    };
+    let (key, raw) = o
+        .split_once('=')
+        .ok_or_else(|| invalid("expected key=value, e.g. edrm.sigma_s=0.2".into()))?;
+    let key = key.trim();
+    if key.is_empty() || key.split('.').any(str::is_empty) {
+        return Err(invalid("empty key".into()));
+    }
+    let raw = raw.trim();
+    let value = match toml::from_str::<toml::Table>(&format!("v = {raw}")) {
+        Ok(mut t) => t.remove("v").expect("parsed"),
+        Err(_) => toml::Value::String(raw.to_string()),
+    };
+    Ok(key.rsplit('.').fold(value, |inner, k| {
+        let mut t = toml::Table::new();
+        t.insert(k.to_string(), inner);
+        toml::Value::Table(t)
+    }))
+}
+
+fn merge(base: &mut toml::Value, patch: toml::Value) {
+    match (base, patch) {
+        (toml::Value::Table(b), toml::Value::Table(p)) => {
+            for (k, v) in p {
+                match b.get_mut(&k) {
+                    Some(existing) => merge(existing, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (b, p) => *b = p,
+    }
+}

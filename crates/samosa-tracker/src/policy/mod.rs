@@ -1,0 +1,105 @@
+//! The decisions a tracking method makes, behind two small traits: which
+//! candidate mask a frame keeps ([`MaskPolicy`]) and which stored frames the
+//! next frame attends to ([`MemoryPolicy`]). One module per method.
+
+mod sam21;
+mod samosa;
+mod samurai;
+
+pub use sam21::Sam21;
+pub use samosa::{SamosaMask, TambMemory};
+pub use samurai::SamuraiMask;
+
+use crate::bank::{FrameRecord, MemoryBank};
+use candle_core::Tensor;
+use samosa_geometry::BBox;
+
+/// The candidates of one frame, as a policy sees them.
+#[derive(Debug, Clone, Copy)]
+pub struct CandidateView<'a> {
+    pub frame_idx: usize,
+    /// Whether the frame chooses among the multimask candidates (every tracked
+    /// frame; prompted frames with at most one click).
+    pub multimask: bool,
+    /// SAM's predicted IoU of each candidate (S_IoU).
+    pub iou: &'a [f32],
+    /// Each candidate mask's box in the 1024² model space (`None`: empty mask).
+    pub boxes: &'a [Option<BBox>],
+    pub object_score_logit: f32,
+    /// Low-res logits of the candidates, `[1, M, 256, 256]`, when available.
+    pub masks: Option<&'a Tensor>,
+    /// The memory-conditioned image feature the decoder read, `[1, 256, 64, 64]`.
+    pub conditioned_feature: Option<&'a Tensor>,
+}
+
+/// A mask policy's decision on one frame.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MaskChoice {
+    /// Index into the candidates.
+    pub index: usize,
+    /// The motion predictor's box for this frame (model space), when it had one.
+    pub predicted_box: Option<BBox>,
+    /// S_m of the chosen candidate: IoU with `predicted_box` (SAMURAI: with the
+    /// Kalman filter's box).
+    pub motion_score: Option<f32>,
+    /// EDRM flagged an error on this frame.
+    pub error_flagged: bool,
+    /// EDRM overrode the choice with a candidate matching the target prototype.
+    pub recovered: bool,
+}
+
+impl MaskChoice {
+    pub fn index(index: usize) -> Self {
+        Self {
+            index,
+            ..Self::default()
+        }
+    }
+}
+
+/// Chooses the mask a frame keeps.
+pub trait MaskPolicy: Send {
+    /// Called once per tracked frame.
+    fn choose(&mut self, cand: &CandidateView, bank: &MemoryBank) -> MaskChoice;
+    /// Told the prompted frame's candidates and the one kept.
+    fn on_prompt(&mut self, _cand: &CandidateView, _chosen: usize) {}
+    /// Forgets everything (a new video).
+    fn reset(&mut self) {}
+}
+
+/// Which stored frames the next frame attends to.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MemorySelection {
+    /// `(frame_idx, t_pos)` of the spatial memories, in attention order; `t_pos` 0 for
+    /// the prompted frame, 1 (oldest) ..= `num_maskmem − 1` (most recent) otherwise.
+    pub memories: Vec<(usize, usize)>,
+    /// Frames whose object pointers are used, in attention order.
+    pub pointers: Vec<usize>,
+}
+
+pub trait MemoryPolicy: Send {
+    /// The selection for frame `current`, from what `bank` holds.
+    fn select(&self, current: usize, bank: &MemoryBank) -> MemorySelection;
+    /// How many recent frames the bank must keep for this policy.
+    fn history_len(&self) -> usize;
+    /// How many older frames the bank keeps when [`Self::keep`] accepts them
+    /// (the ones a walk back in time may still pick).
+    fn archive_len(&self) -> usize {
+        0
+    }
+    /// Whether a frame leaving the recent window may still be picked later.
+    fn keep(&self, _record: &FrameRecord) -> bool {
+        false
+    }
+}
+
+/// Index of the largest value, the first one on ties (as `torch.argmax`).
+pub fn argmax(v: &[f32]) -> usize {
+    let mut best = 0;
+    for (i, x) in v.iter().enumerate() {
+        if *x > v[best] {
+            best = i;
+        }
+    }
+    best
+}

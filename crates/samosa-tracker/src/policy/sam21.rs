@@ -1,0 +1,83 @@
+//! SAM 2.1's own rules: the `sam2.1` method.
+
+use super::{argmax, CandidateView, MaskChoice, MaskPolicy, MemoryPolicy, MemorySelection};
+use crate::bank::MemoryBank;
+
+/// SAM 2.1's rules: the candidate with the highest predicted IoU; the prompted
+/// frame plus the previous `num_maskmem − 1` frames as memories (`t_pos` = 7 −
+/// distance); the prompted frame's pointer plus those of the previous
+/// `max_obj_ptrs − 1` frames.
+#[derive(Debug, Clone)]
+pub struct Sam21 {
+    pub num_maskmem: usize,
+    pub max_obj_ptrs: usize,
+}
+
+impl Sam21 {
+    /// `num_frames`: the video length when known; the reference never uses more
+    /// pointers than frames.
+    pub fn new(
+        num_maskmem: usize,
+        max_obj_ptrs_in_encoder: usize,
+        num_frames: Option<usize>,
+    ) -> Self {
+        let max_obj_ptrs =
+            num_frames.map_or(max_obj_ptrs_in_encoder, |n| n.min(max_obj_ptrs_in_encoder));
+        Self {
+            num_maskmem,
+            max_obj_ptrs,
+        }
+    }
+}
+
+impl MaskPolicy for Sam21 {
+    fn choose(&mut self, cand: &CandidateView, _bank: &MemoryBank) -> MaskChoice {
+        MaskChoice::index(if cand.multimask { argmax(cand.iou) } else { 0 })
+    }
+}
+
+impl MemoryPolicy for Sam21 {
+    fn select(&self, current: usize, bank: &MemoryBank) -> MemorySelection {
+        let mut sel = MemorySelection::default();
+        let prompted = bank.prompted.as_ref().map(|p| p.frame_idx);
+        if let Some(p) = prompted {
+            sel.memories.push((p, 0));
+        }
+        for t_pos in 1..self.num_maskmem {
+            let distance = self.num_maskmem - t_pos;
+            if let Some(f) = current.checked_sub(distance) {
+                if Some(f) != prompted && bank.get(f).is_some() {
+                    sel.memories.push((f, t_pos));
+                }
+            }
+        }
+        sel.pointers = self.pointers(current, bank);
+        sel
+    }
+
+    fn history_len(&self) -> usize {
+        (self.num_maskmem - 1).max(self.max_obj_ptrs.saturating_sub(1))
+    }
+}
+
+impl Sam21 {
+    /// SAM 2.1's pointers: the prompted frame's, then the previous
+    /// `max_obj_ptrs − 1` frames' (also used by SAMURAI and SAMOSA).
+    pub fn pointers(&self, current: usize, bank: &MemoryBank) -> Vec<usize> {
+        let prompted = bank.prompted.as_ref().map(|p| p.frame_idx);
+        let mut pointers = Vec::new();
+        if let Some(p) = prompted {
+            if p <= current {
+                pointers.push(p);
+            }
+        }
+        for distance in 1..self.max_obj_ptrs {
+            if let Some(f) = current.checked_sub(distance) {
+                if Some(f) != prompted && bank.get(f).is_some() {
+                    pointers.push(f);
+                }
+            }
+        }
+        pointers
+    }
+}
