@@ -10,6 +10,7 @@ mod eval;
 mod overlay;
 mod segment;
 mod track;
+mod tracker_args;
 mod weights;
 
 #[derive(Parser)]
@@ -33,6 +34,8 @@ enum Command {
     Track(track::Args),
     /// Segment one image from a box and/or clicks.
     Segment(segment::Args),
+    /// Print the effective tracker configuration (a preset with a file and overrides) as TOML.
+    Config(tracker_args::MethodArgs),
     /// Convert a checkpoint (.pt as released) to .safetensors.
     Convert(convert::Args),
     /// Download or list the official SAM 2.1 checkpoints.
@@ -55,6 +58,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Track(args) => track::run(args),
         Command::Segment(args) => segment::run(args),
         Command::Convert(args) => convert::run(args),
+        Command::Config(args) => tracker_args::print_config(args),
         Command::Weights(args) => weights::run(args),
         Command::Info => {
             println!("samosa {}", env!("CARGO_PKG_VERSION"));

@@ -2,33 +2,22 @@
 //! the first frame. Boxes are written and flushed frame by frame, so an interrupted
 //! run keeps every line written so far.
 
-use crate::device::DeviceArg;
 use crate::overlay::{draw_overlay, mask_image};
+use crate::tracker_args::TrackerArgs;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use sam2::{parse_variant, FramePrompt, Sam2VideoModel};
+use sam2::FramePrompt;
 use samosa_frames::open_source;
 use samosa_geometry::BBox;
-use samosa_tracker::{Tracker, TrackerConfig};
 use std::io::Write;
 use std::path::{Path, PathBuf};
-
-#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Method {
-    /// SAM 2.1: highest predicted IoU, the prompted frame + the last 6 memories.
-    #[value(name = "sam2.1")]
-    Sam21,
-}
 
 #[derive(clap::Args)]
 #[command(group(clap::ArgGroup::new("input").required(true).args(["frames", "video"])))]
 #[command(group(clap::ArgGroup::new("init").required(true).args(["init_box", "init_gt"])))]
 pub struct Args {
-    /// SAM 2.1 checkpoint (`sam2.1_hiera_*.pt` as released, or `.safetensors`).
-    #[arg(long)]
-    checkpoint: PathBuf,
-    #[arg(long)]
-    variant: Option<String>,
+    #[command(flatten)]
+    tracker: TrackerArgs,
     /// A folder of JPEG/PNG frames, in natural order.
     #[arg(long)]
     frames: Option<PathBuf>,
@@ -41,8 +30,6 @@ pub struct Args {
     /// Take the first frame's box from the first line of this ground-truth file.
     #[arg(long)]
     init_gt: Option<PathBuf>,
-    #[arg(long, value_enum, default_value = "sam2.1")]
-    method: Method,
     /// One `x,y,w,h` line per frame (`0,0,0,0` where the object is judged absent).
     #[arg(long)]
     out: PathBuf,
@@ -52,14 +39,9 @@ pub struct Args {
     /// Draw mask and box on each frame: a folder of PNGs, or one `.gif`.
     #[arg(long)]
     overlay: Option<PathBuf>,
-    /// Keep small holes in the masks (the reference fills up to 8 low-res pixels).
-    #[arg(long)]
-    no_fill_holes: bool,
     /// Stop after this many frames.
     #[arg(long)]
     max_frames: Option<usize>,
-    #[arg(long, default_value = "cpu")]
-    device: DeviceArg,
 }
 
 enum Overlay {
@@ -103,6 +85,15 @@ impl Overlay {
     }
 }
 
+/// `boxes.txt` → `boxes.config.toml` beside it.
+fn config_path(out: &Path) -> PathBuf {
+    let stem = out
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "track".into());
+    out.with_file_name(format!("{stem}.config.toml"))
+}
+
 fn first_box(args: &Args) -> Result<BBox> {
     if let Some(s) = &args.init_box {
         return s
@@ -115,7 +106,8 @@ fn first_box(args: &Args) -> Result<BBox> {
 }
 
 pub fn run(args: Args) -> Result<()> {
-    let device = args.device.device()?;
+    // a wrong configuration is reported before anything is loaded
+    let method = args.tracker.method_config()?;
     let init = first_box(&args)?;
     let input = args
         .frames
@@ -128,25 +120,13 @@ pub fn run(args: Args) -> Result<()> {
     prompt
         .validate(w, h)
         .with_context(|| format!("the first frame of {}", input.display()))?;
-    let variant = match &args.variant {
-        Some(v) => Some(parse_variant(v).with_context(|| format!("--variant {v:?}"))?),
-        None => None,
-    };
-    if !args.checkpoint.exists() {
-        // same message as `segment`
-        crate::load_image_model(&args.checkpoint, variant, &device)?;
-    }
-    let model = Sam2VideoModel::from_checkpoint(&args.checkpoint, variant, &device)?;
+    let model = args.tracker.load_model()?;
     let total = source
         .len()
         .map(|n| args.max_frames.map_or(n, |m| m.min(n)));
-    let config = TrackerConfig {
-        fill_hole_area: if args.no_fill_holes { 0 } else { 8 },
-        num_frames: total,
-    };
-    let mut tracker = match args.method {
-        Method::Sam21 => Tracker::sam21(&model, config),
-    };
+    let mut tracker = args.tracker.build(&model, total)?;
+    let config_echo = config_path(&args.out);
+    args.tracker.write_config(&config_echo)?;
     let mut out = std::io::BufWriter::new(
         std::fs::File::create(&args.out)
             .with_context(|| format!("creating {}", args.out.display()))?,
@@ -196,6 +176,12 @@ pub fn run(args: Args) -> Result<()> {
     }
     bar.finish_and_clear();
     anyhow::ensure!(n > 0, "{}: no frames", input.display());
-    println!("{n} frames tracked -> {}", args.out.display());
+    println!(
+        "{n} frames tracked ({}, preset {}) -> {} (configuration: {})",
+        method.method.name(),
+        method.preset,
+        args.out.display(),
+        config_echo.display()
+    );
     Ok(())
 }

@@ -87,7 +87,7 @@ pub struct MotionConfig {
     /// it is full (until then the highest S_IoU is chosen).
     pub context_len: usize,
     /// A chosen mask with S_IoU below this clears the history.
-    pub clear_below_iou: f32,
+    pub clear_below_iou: f64,
 }
 
 impl Default for MotionConfig {
@@ -140,7 +140,7 @@ pub struct SamuraiConfig {
     /// Frames of stable tracking before the Kalman filter weighs in.
     pub stable_frames_threshold: usize,
     /// A frame is stable when the chosen S_IoU exceeds this.
-    pub stable_ious_threshold: f32,
+    pub stable_ious_threshold: f64,
     /// Memory selection: the gates of SAMURAI's memory (`tamb` walk with gates only).
     pub memory: TambConfig,
 }
@@ -165,7 +165,7 @@ pub struct MethodConfig {
     pub preset: String,
     /// The object counts as present above this object-score logit (SAM 2.1: 0;
     /// SAMURAI and SAMOSA: −1).
-    pub min_obj_score_logits: f32,
+    pub min_obj_score_logits: f64,
     #[serde(default)]
     pub modules: Modules,
     #[serde(default)]

@@ -83,7 +83,7 @@ pub fn build_predictor(
 pub struct MotionGuide {
     predictor: Box<dyn MotionPredictor + Send>,
     context_len: usize,
-    clear_below_iou: f32,
+    clear_below_iou: f64,
     observed: usize,
 }
 
@@ -131,7 +131,7 @@ impl MotionGuide {
     /// Records the chosen mask of a frame.
     pub fn observe(&mut self, chosen_iou: f32, chosen_box: Option<BBox>) {
         match chosen_box {
-            Some(b) if chosen_iou >= self.clear_below_iou => {
+            Some(b) if chosen_iou as f64 >= self.clear_below_iou => {
                 self.predictor.observe(&b);
                 self.observed += 1;
             }

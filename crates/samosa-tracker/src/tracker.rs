@@ -156,7 +156,7 @@ impl<'m> Tracker<'m> {
         let m = &model.config().memory;
         let sam21 = Sam21::new(m.num_maskmem, m.max_obj_ptrs_in_encoder, config.num_frames);
         let config = TrackerConfig {
-            min_obj_score_logits: method.min_obj_score_logits,
+            min_obj_score_logits: method.min_obj_score_logits as f32,
             ..config
         };
         let large = model.config().variant == Some(sam2::Variant::Large);

@@ -36,12 +36,12 @@ pub struct TambConfig {
     pub use_object: bool,
     /// Use the motion score S_m (gate μ_m and weight ζ).
     pub use_motion: bool,
-    pub mu_iou: f32,
-    pub mu_obj: f32,
-    pub mu_m: f32,
-    pub delta: f32,
-    pub epsilon: f32,
-    pub zeta: f32,
+    pub mu_iou: f64,
+    pub mu_obj: f64,
+    pub mu_m: f64,
+    pub delta: f64,
+    pub epsilon: f64,
+    pub zeta: f64,
     /// M: how many gated candidates the walk back collects.
     pub candidates: usize,
     /// N_m: memory slots besides the prompted frame (the top N_m − 1 plus the
@@ -111,22 +111,22 @@ impl TambConfig {
 
     /// Whether a frame passes the enabled gates.
     pub fn passes(&self, f: &FrameScores) -> bool {
-        (!self.use_iou || f.iou > self.mu_iou)
+        (!self.use_iou || f.iou as f64 > self.mu_iou)
             && (!self.use_object || sigmoid(f.object_score_logit) > self.mu_obj)
-            && (!self.use_motion || f.motion.is_none_or(|m| m > self.mu_m))
+            && (!self.use_motion || f.motion.is_none_or(|m| m as f64 > self.mu_m))
     }
 
     /// Eq. 8 with the enabled cues.
-    pub fn score(&self, f: &FrameScores) -> f32 {
+    pub fn score(&self, f: &FrameScores) -> f64 {
         let mut s = 0.0;
         if self.use_iou {
-            s += self.delta * f.iou;
+            s += self.delta * f.iou as f64;
         }
         if self.use_object {
             s += self.epsilon * sigmoid(f.object_score_logit);
         }
         if self.use_motion {
-            s += self.zeta * f.motion.unwrap_or(0.0);
+            s += self.zeta * f.motion.unwrap_or(0.0) as f64;
         }
         s
     }
@@ -151,7 +151,7 @@ impl TambConfig {
             .collect();
         // highest score first; on ties the more recent frame (stable sort of a
         // most-recent-first list)
-        let mut ranked: Vec<(f32, usize)> = gated
+        let mut ranked: Vec<(f64, usize)> = gated
             .iter()
             .filter(|f| f.frame_idx != most_recent)
             .map(|f| (self.score(f), f.frame_idx))
@@ -170,8 +170,8 @@ impl TambConfig {
     }
 }
 
-pub fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + (-x).exp())
+pub fn sigmoid(x: f32) -> f64 {
+    1.0 / (1.0 + (-(x as f64)).exp())
 }
 
 #[cfg(test)]

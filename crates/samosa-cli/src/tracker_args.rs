@@ -1,0 +1,135 @@
+//! The tracker options `samosa track` and `samosa eval run` share: the
+//! checkpoint, the method and its configuration, the device.
+
+use crate::device::DeviceArg;
+use anyhow::{Context, Result};
+use sam2::{parse_variant, Sam2VideoModel};
+use samosa_tracker::{Method, MethodConfig, Tracker, TrackerConfig};
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MethodArg {
+    /// SAM 2.1: highest predicted IoU, the prompted frame + the last 6 memories.
+    #[value(name = "sam2.1")]
+    Sam21,
+    /// SAMURAI: Kalman-filter-weighted mask choice, gated memory.
+    Samurai,
+    /// SAMOSA: motion-predictor-guided mask choice, EDRM, TAMB.
+    Samosa,
+}
+
+impl From<MethodArg> for Method {
+    fn from(m: MethodArg) -> Self {
+        match m {
+            MethodArg::Sam21 => Method::Sam21,
+            MethodArg::Samurai => Method::Samurai,
+            MethodArg::Samosa => Method::Samosa,
+        }
+    }
+}
+
+/// The method and its configuration.
+#[derive(clap::Args, Clone)]
+pub struct MethodArgs {
+    /// Tracking method [default: sam2.1, or the preset's].
+    #[arg(long, value_enum)]
+    pub method: Option<MethodArg>,
+    /// A configuration preset: sam2.1, samurai, samosa (the paper), samosa_a
+    /// (published code: LaSOT_ext, OTB, TrackingNet, Anti-UAV410), samosa_b
+    /// (published code: Anti-UAV300/600, DUT Anti-UAV).
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// A TOML file merged over the preset (`samosa config` prints every key).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Override one configuration key, e.g. `--set edrm.sigma_s=0.2 --set modules.tamb=false`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
+}
+
+impl MethodArgs {
+    /// The effective method configuration.
+    pub fn resolve(&self) -> Result<MethodConfig> {
+        Ok(MethodConfig::resolve(
+            self.method.map(Method::from),
+            self.preset.as_deref(),
+            self.config.as_deref(),
+            &self.overrides,
+        )?)
+    }
+}
+
+/// `samosa config`: prints the effective configuration as TOML.
+pub fn print_config(args: MethodArgs) -> Result<()> {
+    print!("{}", args.resolve()?.to_toml());
+    Ok(())
+}
+
+#[derive(clap::Args, Clone)]
+pub struct TrackerArgs {
+    /// SAM 2.1 checkpoint (`sam2.1_hiera_*.pt` as released, or `.safetensors`).
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// Force the variant (tiny, small, base_plus, large) instead of detecting it.
+    #[arg(long)]
+    pub variant: Option<String>,
+    #[command(flatten)]
+    pub method: MethodArgs,
+    /// Keep small holes in the masks (the reference fills up to 8 low-res pixels).
+    #[arg(long)]
+    pub no_fill_holes: bool,
+    #[arg(long, default_value = "cpu")]
+    pub device: DeviceArg,
+}
+
+impl TrackerArgs {
+    /// The effective method configuration.
+    pub fn method_config(&self) -> Result<MethodConfig> {
+        self.method.resolve()
+    }
+
+    pub fn load_model(&self) -> Result<Sam2VideoModel> {
+        let device = self.device.device()?;
+        let variant = match &self.variant {
+            Some(v) => Some(parse_variant(v).with_context(|| format!("--variant {v:?}"))?),
+            None => None,
+        };
+        if !self.checkpoint.exists() {
+            // same message as `segment`
+            crate::load_image_model(&self.checkpoint, variant, &device)?;
+        }
+        let bar = indicatif::ProgressBar::new_spinner();
+        bar.set_message(format!("loading {}", self.checkpoint.display()));
+        bar.enable_steady_tick(std::time::Duration::from_millis(120));
+        let model = Sam2VideoModel::from_checkpoint(&self.checkpoint, variant, &device);
+        bar.finish_and_clear();
+        Ok(model?)
+    }
+
+    /// A tracker for one video (`num_frames`: its length when known).
+    pub fn build<'m>(
+        &self,
+        model: &'m Sam2VideoModel,
+        num_frames: Option<usize>,
+    ) -> Result<Tracker<'m>> {
+        let config = TrackerConfig {
+            fill_hole_area: if self.no_fill_holes { 0 } else { 8 },
+            num_frames,
+            ..TrackerConfig::default()
+        };
+        Ok(Tracker::from_config(model, config, &self.method_config()?)?)
+    }
+
+    /// Writes the effective configuration to `dir/config.toml`.
+    pub fn echo_config(&self, dir: &Path) -> Result<()> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        self.write_config(&dir.join("config.toml"))
+    }
+
+    /// Writes the effective configuration to `path`.
+    pub fn write_config(&self, path: &Path) -> Result<()> {
+        self.method_config()?
+            .write_toml(path)
+            .with_context(|| format!("writing {}", path.display()))
+    }
+}
