@@ -131,7 +131,7 @@ impl MotionGuide {
     /// Records the chosen mask of a frame.
     pub fn observe(&mut self, chosen_iou: f32, chosen_box: Option<BBox>) {
         match chosen_box {
-            Some(b) if chosen_iou as f64 >= self.clear_below_iou => {
+            Some(b) if chosen_iou >= self.clear_below_iou as f32 => {
                 self.predictor.observe(&b);
                 self.observed += 1;
             }

@@ -2,7 +2,8 @@
 
 use candle_core::{DType, Device, Tensor};
 use sam2::FrameOutput;
-use samosa_tracker::{FrameRecord, MemoryBank, MemoryPolicy, Sam21};
+use samosa_tracker::{FrameRecord, MemoryBank, MemoryPolicy, Sam21, TambMemory};
+use tamb::TambConfig;
 
 fn record(frame_idx: usize) -> FrameRecord {
     let z = |shape: &[usize]| Tensor::zeros(shape, DType::F32, &Device::Cpu).unwrap();
@@ -87,4 +88,46 @@ fn the_bank_keeps_only_the_window() {
     assert_eq!(bank.tensor_bytes(), after_20);
     assert_eq!(bank.len(), 16);
     assert!(bank.get(0).is_some() && bank.get(186).is_some() && bank.get(185).is_none());
+}
+
+/// A record with scripted decoder scores and motion score.
+fn scored(frame_idx: usize, iou: f32, motion: Option<f32>) -> FrameRecord {
+    let mut r = record(frame_idx);
+    r.output.iou = iou;
+    r.output.object_score_logit = 5.0;
+    r.motion_score = motion;
+    r
+}
+
+#[test]
+fn tamb_picks_the_best_gated_frames_from_window_and_archive() {
+    let p = TambMemory::new(TambConfig::default(), Sam21::new(7, 16, None));
+    let mut bank = MemoryBank::with_archive(p.history_len(), p.archive_len());
+    bank.prompted = Some(record(0));
+    for f in 1..=40 {
+        let motion = match f {
+            3 | 11 | 17 | 25 | 33 => Some(0.99),
+            20 => Some(0.0), // fails the motion gate
+            _ => Some(0.1),
+        };
+        let r = scored(f, 0.9, motion);
+        bank.push_keeping(r, |r| p.keep(r));
+    }
+    // the walk from frame 39 collects 30 gated frames: 39..=21 and 19..=9; of those
+    // (40 aside) the best are 11, 17, 25, 33, then 39 (ties go to the most recent)
+    let sel = p.select(41, &bank);
+    assert_eq!(
+        sel.memories,
+        vec![(0, 0), (11, 1), (17, 2), (25, 3), (33, 4), (39, 5), (40, 6)]
+    );
+    let mut expected_ptrs = vec![0];
+    expected_ptrs.extend((26..=40).rev());
+    assert_eq!(sel.pointers, expected_ptrs, "pointers as SAM 2.1");
+    // frames older than the window stay only if they passed the gates, at most 30
+    assert!(bank.get(11).is_some() && bank.get(20).is_none());
+    assert_eq!(bank.len(), 1 + 15 + 24);
+    for f in 41..=400 {
+        bank.push_keeping(scored(f, 0.9, Some(0.5)), |r| p.keep(r));
+    }
+    assert_eq!(bank.len(), 1 + 15 + 30, "bounded");
 }

@@ -111,9 +111,11 @@ impl TambConfig {
 
     /// Whether a frame passes the enabled gates.
     pub fn passes(&self, f: &FrameScores) -> bool {
-        (!self.use_iou || f.iou as f64 > self.mu_iou)
-            && (!self.use_object || sigmoid(f.object_score_logit) > self.mu_obj)
-            && (!self.use_motion || f.motion.is_none_or(|m| m as f64 > self.mu_m))
+        // compared in f32, as the reference compares its float32 scores
+        (!self.use_iou || f.iou > self.mu_iou as f32)
+            && (!self.use_object
+                || 1.0 / (1.0 + (-f.object_score_logit).exp()) > self.mu_obj as f32)
+            && (!self.use_motion || f.motion.is_none_or(|m| m > self.mu_m as f32))
     }
 
     /// Eq. 8 with the enabled cues.

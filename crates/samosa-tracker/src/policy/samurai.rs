@@ -61,7 +61,7 @@ impl MaskPolicy for SamuraiMask {
         if self.stable_frames < self.stable_frames_threshold {
             let best = argmax(cand.iou);
             match cand.boxes[best] {
-                Some(b) if cand.iou[best] as f64 > self.stable_ious_threshold => {
+                Some(b) if cand.iou[best] > self.stable_ious_threshold as f32 => {
                     self.kf.observe(&b);
                     self.stable_frames += 1;
                 }
@@ -79,7 +79,7 @@ impl MaskPolicy for SamuraiMask {
             .collect();
         let best = argmax(&weighted);
         match cand.boxes[best] {
-            Some(b) if cand.iou[best] as f64 >= self.stable_ious_threshold => self.kf.observe(&b),
+            Some(b) if cand.iou[best] >= self.stable_ious_threshold as f32 => self.kf.observe(&b),
             _ => self.stable_frames = 0,
         }
         MaskChoice {
