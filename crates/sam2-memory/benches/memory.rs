@@ -3,7 +3,7 @@
 //!
 //! `RAYON_NUM_THREADS=2 cargo bench -p sam2-memory --bench memory`
 //! Environment: `MEMORY_BENCH_ITERS` (default 3), `MEMORY_BENCH_CHUNK` (queries per
-//! attention block, default the config's). Compare with
+//! attention block off the CPU, default the config's). Compare with
 //! `tools/bench_reference_memory.py` on the same machine in the same session.
 
 use candle_core::{Device, Tensor};

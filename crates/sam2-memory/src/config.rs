@@ -107,14 +107,14 @@ pub struct MemoryAttentionConfig {
     pub pos_enc_at_input: bool,
     pub num_layers: usize,
     pub layer: MemoryAttentionLayerConfig,
-    /// Queries per attention block in the cross-attention (a performance knob, not in
-    /// the reference: results do not depend on it beyond float rounding).
+    /// Queries per attention block off the CPU (a performance knob, not in the
+    /// reference: results do not depend on it beyond float rounding). The CPU kernel
+    /// ([`crate::flash`]) uses its own blocks.
     #[serde(default = "default_query_chunk")]
     pub query_chunk: usize,
 }
 
-/// 128 queries: a 128 × 28,736 score block (15 MB) at a full bank; measured fastest
-/// among 64–1024 on the 2-core development machine.
+/// 128 queries: a 128 × 28,736 score block (15 MB) at a full bank.
 fn default_query_chunk() -> usize {
     128
 }

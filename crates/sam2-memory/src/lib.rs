@@ -20,11 +20,11 @@
 pub mod config;
 pub mod depthwise;
 pub mod error;
+pub mod flash;
 pub mod memory_attention;
 pub mod memory_bank;
 pub mod memory_encoder;
 pub mod rope;
-pub mod softmax;
 
 pub use config::{
     Activation, FuserConfig, MaskDownSamplerConfig, MemoryAttentionConfig,

@@ -8,72 +8,35 @@
 use crate::config::{MemoryAttentionConfig, MemoryAttentionLayerConfig, RoPEAttentionConfig};
 use crate::error::{config_err, shape_err, value_err, Result};
 use crate::rope::AxialRope;
-use crate::softmax::{exp_shifted_last_dim, online_exp_block};
-use candle_core::{DType, Module, Tensor};
+use candle_core::{Module, Tensor};
 use candle_nn::{LayerNorm, Linear, VarBuilder};
 use sam2_decoder::nn::{layer_norm, Act};
 use sam2_decoder::transformer::Attention;
 
-/// Keys per block of the online softmax (one 64×64 memory frame).
-const KEY_BLOCK: usize = 4096;
-
-/// `softmax(q kᵀ / √d) v` for `q [B, h, Nq, d]`, `k`/`v [B, h, Nk, d]` (the
-/// decoder's `scaled_dot_product_attention`, reorganized for large key sets): over
+/// `softmax(q kᵀ / √d) v` for `q [B, h, Nq, d]`, `k [B, h, Nk, d]`, `v [B, h, Nk, dv]`
+/// (the decoder's `scaled_dot_product_attention`, reorganized for large key sets).
+/// On CPU (f32) this is the fused kernel of [`crate::flash`]. Elsewhere it runs over
 /// blocks of at most `chunk` queries, so that the `[chunk, Nk]` score matrix stays
-/// small (at a full SAM 2.1 bank the whole one would be 4096 × 28,736 f32, 470 MB),
-/// with `kᵀ` read in place by the matmul, the scale folded into the exponential and
-/// the softmax normalization applied to the output.
+/// small (at a full SAM 2.1 bank the whole one would be 4096 × 28,736 f32, 470 MB).
 pub fn chunked_attention(q: &Tensor, k: &Tensor, v: &Tensor, chunk: usize) -> Result<Tensor> {
     let (nq, d) = (q.dim(2)?, q.dim(3)?);
     let scale = 1.0 / (d as f64).sqrt();
+    if let Some(out) = crate::flash::attention(q, k, v, scale)? {
+        return Ok(out);
+    }
     let chunk = chunk.max(1);
-    let (q, v) = (q.contiguous()?, v.contiguous()?);
-    let kt = k.contiguous()?.t()?;
-    let nk = kt.dim(3)?;
-    let online = q.device().is_cpu() && q.dtype() == DType::F32 && nk > KEY_BLOCK;
-    let block = |start: usize, len: usize| -> Result<Tensor> {
-        let qc = q.narrow(2, start, len)?;
-        if !online {
-            let scores = qc.matmul(&kt)?;
-            // normalizing the [len, d] output rather than the [len, Nk] weights
-            let (weights, sums) = exp_shifted_last_dim(scores, scale)?;
-            return Ok(weights.matmul(&v)?.broadcast_div(&sums)?);
-        }
-        // Online softmax over key blocks (as flash attention): each matmul's operands
-        // and its score block stay small, and kᵀ is packed once per block for many queries.
-        let rows = qc.elem_count() / d;
-        let mut max = vec![f32::NEG_INFINITY; rows];
-        let (mut acc, mut total): (Option<Tensor>, Option<Tensor>) = (None, None);
-        let mut j = 0;
-        while j < nk {
-            let kl = KEY_BLOCK.min(nk - j);
-            let scores = qc.matmul(&kt.narrow(3, j, kl)?)?;
-            let (sums, corr) = online_exp_block(&scores, scale, &mut max)?;
-            let pv = scores.matmul(&v.narrow(2, j, kl)?)?;
-            (acc, total) = match (acc, total) {
-                (Some(a), Some(t)) => (
-                    Some((a.broadcast_mul(&corr)? + pv)?),
-                    Some((t.mul(&corr)? + sums)?),
-                ),
-                _ => (Some(pv), Some(sums)),
-            };
-            j += kl;
-        }
-        match (acc, total) {
-            (Some(a), Some(t)) => Ok(a.broadcast_div(&t)?),
-            _ => Err(value_err("attention keys", "no keys")),
-        }
+    let kt = k.t()?;
+    let block = |qc: &Tensor| -> Result<Tensor> {
+        let scores = (qc.matmul(&kt)? * scale)?;
+        Ok(candle_nn::ops::softmax_last_dim(&scores)?.matmul(v)?)
     };
     if nq <= chunk {
-        return block(0, nq);
+        return block(q);
     }
-    let mut outs = Vec::with_capacity(nq.div_ceil(chunk));
-    let mut start = 0;
-    while start < nq {
-        let len = chunk.min(nq - start);
-        outs.push(block(start, len)?);
-        start += len;
-    }
+    let outs = (0..nq)
+        .step_by(chunk)
+        .map(|start| block(&q.narrow(2, start, chunk.min(nq - start))?))
+        .collect::<Result<Vec<_>>>()?;
     Ok(Tensor::cat(&outs, 2)?)
 }
 
@@ -172,11 +135,8 @@ impl RoPEAttention {
         let num_k_rope = nk - num_k_exclude_rope;
         let k = if num_k_rope == 0 {
             k
-        } else if num_k_exclude_rope == 0 {
-            rope.apply(&k)?
         } else {
-            let rotated = rope.apply(&k.narrow(2, 0, num_k_rope)?)?;
-            Tensor::cat(&[rotated, k.narrow(2, num_k_rope, num_k_exclude_rope)?], 2)?
+            rope.apply_prefix(&k, num_k_rope)?
         };
         let out = chunked_attention(&q, &k, &v, self.query_chunk)?;
         let out = if defer_v {

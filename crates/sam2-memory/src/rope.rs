@@ -9,7 +9,8 @@
 //! pair and `sin±` is `−sin` on even and `+sin` on odd channels.
 
 use crate::error::{config_err, shape_err, Result};
-use candle_core::{Device, Tensor, D};
+use candle_core::{CpuStorage, DType, Device, Storage, Tensor, D};
+use rayon::prelude::*;
 
 /// RoPE tables for a grid of `end_x × end_y` tokens in row-major order
 /// (token `n` is at column `n % end_x`, row `n / end_x`).
@@ -19,6 +20,9 @@ pub struct AxialRope {
     cos: Tensor,
     /// `[N, d]`: `−sin θ(n, c)` on channel `2c`, `+sin θ(n, c)` on `2c+1`.
     sin: Tensor,
+    /// The same tables as host vectors, for the one-pass CPU rotation.
+    cos_host: Vec<f32>,
+    sin_host: Vec<f32>,
     len: usize,
     dim: usize,
 }
@@ -64,8 +68,10 @@ impl AxialRope {
             }
         }
         Ok(Self {
-            cos: Tensor::from_vec(cos, (len, dim), device)?,
-            sin: Tensor::from_vec(sin, (len, dim), device)?,
+            cos: Tensor::from_slice(&cos, (len, dim), device)?,
+            sin: Tensor::from_slice(&sin, (len, dim), device)?,
+            cos_host: cos,
+            sin_host: sin,
             len,
             dim,
         })
@@ -84,27 +90,93 @@ impl AxialRope {
     /// gets the rotation of grid position `n % len()` (`repeat_freqs_k` of the
     /// reference, which tiles the table over several memory frames).
     pub fn apply(&self, x: &Tensor) -> Result<Tensor> {
+        let n = x.dim(2)?;
+        self.apply_prefix(x, n)
+    }
+
+    /// Rotates the first `rotated` tokens of `x` `[B, heads, N, d]` as [`Self::apply`]
+    /// does and passes the other `N − rotated` through (the object-pointer tokens,
+    /// `num_k_exclude_rope` of the reference). `rotated` must be a positive multiple of
+    /// `len()`. On CPU (f32) this is one pass writing a dense result.
+    pub fn apply_prefix(&self, x: &Tensor, rotated: usize) -> Result<Tensor> {
         let (b, h, n, d) = x.dims4()?;
-        if d != self.dim || n % self.len != 0 || n == 0 {
+        if d != self.dim || rotated % self.len != 0 || rotated == 0 || rotated > n {
             return Err(shape_err(
                 "RoPE input",
-                format!("[B, heads, r * {}, {}]", self.len, self.dim),
+                format!("[B, heads, r * {} (+ unrotated), {}]", self.len, self.dim),
                 x.dims(),
             ));
         }
-        let r = n / self.len;
-        let x = x.reshape((b * h, r, self.len, d))?;
-        let pairs = x.reshape((b * h, r, self.len, d / 2, 2))?;
+        if x.device().is_cpu() && x.dtype() == DType::F32 {
+            let x = x.contiguous()?;
+            let mut out = vec![0f32; x.elem_count()];
+            {
+                let (storage, layout) = x.storage_and_layout();
+                let src = match (&*storage, layout.contiguous_offsets()) {
+                    (Storage::Cpu(CpuStorage::F32(data)), Some((s, e))) => &data[s..e],
+                    _ => return Err(shape_err("RoPE input", "a dense f32 CPU tensor", x.dims())),
+                };
+                self.rotate_host(src, &mut out, n, rotated);
+            }
+            return Ok(Tensor::from_vec(out, (b, h, n, d), x.device())?);
+        }
+        self.apply_prefix_ops(x, rotated)
+    }
+
+    /// [`Self::apply_prefix`] with tensor operations (any device and dtype).
+    fn apply_prefix_ops(&self, x: &Tensor, rotated: usize) -> Result<Tensor> {
+        let (b, h, n, d) = x.dims4()?;
+        let r = rotated / self.len;
+        let head = x.narrow(2, 0, rotated)?;
+        let x5 = head.reshape((b * h, r, self.len, d / 2, 2))?;
         let swapped = Tensor::cat(
-            &[
-                pairs.narrow(D::Minus1, 1, 1)?,
-                pairs.narrow(D::Minus1, 0, 1)?,
-            ],
+            &[x5.narrow(D::Minus1, 1, 1)?, x5.narrow(D::Minus1, 0, 1)?],
             D::Minus1,
         )?
         .reshape((b * h, r, self.len, d))?;
-        let out = (x.broadcast_mul(&self.cos)? + swapped.broadcast_mul(&self.sin)?)?;
-        Ok(out.reshape((b, h, n, d))?)
+        let head = head.reshape((b * h, r, self.len, d))?;
+        let out = (head.broadcast_mul(&self.cos)? + swapped.broadcast_mul(&self.sin)?)?
+            .reshape((b, h, rotated, d))?;
+        if rotated == n {
+            return Ok(out);
+        }
+        Ok(Tensor::cat(&[out, x.narrow(2, rotated, n - rotated)?], 2)?)
+    }
+
+    /// `out = rotate(src)` over `[G, n, d]` dense rows, the first `rotated` of each group rotated.
+    fn rotate_host(&self, src: &[f32], out: &mut [f32], n: usize, rotated: usize) {
+        let d = self.dim;
+        // tokens per task: enough to amortize the dispatch, few enough to balance
+        const TOKENS: usize = 512;
+        out.par_chunks_mut(TOKENS * d)
+            .zip(src.par_chunks(TOKENS * d))
+            .enumerate()
+            .for_each(|(task, (o, x))| {
+                let first = task * TOKENS;
+                for (i, (o, x)) in o.chunks_exact_mut(d).zip(x.chunks_exact(d)).enumerate() {
+                    let tok = (first + i) % n;
+                    if tok >= rotated {
+                        o.copy_from_slice(x);
+                        continue;
+                    }
+                    let p = (tok % self.len) * d;
+                    rotate_row(o, x, &self.cos_host[p..p + d], &self.sin_host[p..p + d]);
+                }
+            });
+    }
+}
+
+/// `o = x ⊙ cos + swap(x) ⊙ sin` for one token (pairs `(2c, 2c + 1)` exchanged).
+#[inline]
+fn rotate_row(o: &mut [f32], x: &[f32], cos: &[f32], sin: &[f32]) {
+    for (((o, x), c), s) in o
+        .chunks_exact_mut(2)
+        .zip(x.chunks_exact(2))
+        .zip(cos.chunks_exact(2))
+        .zip(sin.chunks_exact(2))
+    {
+        o[0] = x[0] * c[0] + x[1] * s[0];
+        o[1] = x[1] * c[1] + x[0] * s[1];
     }
 }
 
@@ -151,6 +223,34 @@ mod tests {
         for (a, b) in ours.iter().zip(&want) {
             assert!((a - b).abs() < 1e-5, "{a} vs {b}");
         }
+    }
+
+    /// Two grids rotated, three trailing tokens passed through, on both paths.
+    #[test]
+    fn prefix_rotation_passes_the_tail_through() {
+        let dev = Device::Cpu;
+        let (ex, ey, d) = (4, 3, 8);
+        let rope = AxialRope::new(d, ex, ey, 1e4, &dev).unwrap();
+        let (rotated, n, heads) = (2 * ex * ey, 2 * ex * ey + 3, 2);
+        let x = sam2_testkit::seeded_input(4, "x", &[1, heads, n, d], &dev).unwrap();
+        let flat = x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let mut want = Vec::new();
+        for h in 0..heads {
+            let group = &flat[h * n * d..(h + 1) * n * d];
+            want.extend(complex_rope(&group[..rotated * d], ex * ey, d, ex, 1e4));
+            want.extend_from_slice(&group[rotated * d..]);
+        }
+        for ours in [
+            rope.apply_prefix(&x, rotated).unwrap(),
+            rope.apply_prefix_ops(&x, rotated).unwrap(),
+        ] {
+            assert_eq!(ours.dims(), &[1, heads, n, d]);
+            let ours = ours.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            for (i, (a, b)) in ours.iter().zip(&want).enumerate() {
+                assert!((a - b).abs() < 1e-5, "element {i}: {a} vs {b}");
+            }
+        }
+        assert!(rope.apply_prefix(&x, rotated + 1).is_err());
     }
 
     #[test]
