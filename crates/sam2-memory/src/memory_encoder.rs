@@ -152,7 +152,9 @@ impl CxBlock {
 pub struct MemoryEncoderOutput {
     /// `[B, out_dim, H, W]` (64 × 64 × 64 for SAM 2.1 at 1024²).
     pub vision_features: Tensor,
-    /// `[B, out_dim, H, W]`: the sine position encoding of the memory.
+    /// `[B, out_dim, H, W]`: the sine position encoding of the memory. It depends only
+    /// on the size, so for `B = 1` every call returns a handle to the same cached tensor
+    /// (storing it per frame costs no memory).
     pub vision_pos_enc: Tensor,
 }
 
@@ -256,5 +258,41 @@ impl MemoryEncoder {
             vision_features: x,
             vision_pos_enc: pos,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Storage};
+
+    fn storage_addr(t: &Tensor) -> *const Storage {
+        let (storage, _) = t.storage_and_layout();
+        &*storage as *const Storage
+    }
+
+    /// The position encoding depends only on the feature size: every frame's memory
+    /// holds a handle to one shared tensor, not a copy of its own.
+    #[test]
+    fn frames_share_one_position_encoding() {
+        let dev = Device::Cpu;
+        let vb = sam2_testkit::seeded_var_builder(7, &dev);
+        let enc = MemoryEncoder::new(&MemoryEncoderConfig::default(), vb).unwrap();
+        let feat = sam2_testkit::seeded_input(7, "feat", &[1, 256, 4, 4], &dev).unwrap();
+        let outs: Vec<MemoryEncoderOutput> = (0..2)
+            .map(|i| {
+                let mask = sam2_testkit::seeded_input(i, "mask", &[1, 1, 64, 64], &dev).unwrap();
+                enc.forward(&feat, &mask, false).unwrap()
+            })
+            .collect();
+        assert_eq!(outs[0].vision_pos_enc.dims(), &[1, 64, 4, 4]);
+        assert_eq!(
+            storage_addr(&outs[0].vision_pos_enc),
+            storage_addr(&outs[1].vision_pos_enc)
+        );
+        assert_ne!(
+            storage_addr(&outs[0].vision_features),
+            storage_addr(&outs[1].vision_features)
+        );
     }
 }
