@@ -64,6 +64,9 @@ struct ScoreArgs {
     /// Write success/precision plot PNGs into this folder.
     #[arg(long)]
     plots: Option<PathBuf>,
+    /// Also print the per-attribute table (AUC, or Acc on Anti-UAV, per attribute).
+    #[arg(long)]
+    attributes: bool,
 }
 
 #[derive(ClapArgs)]
@@ -150,8 +153,31 @@ fn score(a: ScoreArgs) -> Result<()> {
         "{}",
         report::markdown_table(opts.protocol, &trackers, a.state_accuracy)
     );
+    let with_attributes = selected.iter().filter(|s| !s.attributes.is_empty()).count();
+    let attributes_note = (with_attributes == 0).then(|| {
+        format!(
+            "no per-sequence attribute labels in this {} data (no per-attribute scores)",
+            a.data.dataset
+        )
+    });
+    match &attributes_note {
+        Some(note) => println!("\n{note}"),
+        None if a.attributes => {
+            println!();
+            print!("{}", report::attribute_table(opts.protocol, &trackers));
+        }
+        None => println!(
+            "\n{} attributes over {with_attributes} of {} videos (--attributes prints them; the JSON has them)",
+            trackers.first().map_or(0, |t| t.per_attribute.len()),
+            selected.len()
+        ),
+    }
     if let Some(path) = &a.json {
-        let doc = report::json_report(a.data.dataset.name(), opts.protocol, opts.split, &trackers);
+        let mut doc =
+            report::json_report(a.data.dataset.name(), opts.protocol, opts.split, &trackers);
+        if let (Some(note), Some(obj)) = (&attributes_note, doc.as_object_mut()) {
+            obj.insert("attributes_note".into(), note.clone().into());
+        }
         std::fs::write(path, serde_json::to_string_pretty(&doc)? + "\n")
             .with_context(|| format!("writing {}", path.display()))?;
         eprintln!("wrote {}", path.display());

@@ -3,10 +3,14 @@
 //! `{"dataset", "protocol", "split", "trackers": {NAME: {"sequences", "auc",
 //! "precision", "norm_precision", "acc", "state_accuracy", "success_curve",
 //! "precision_curve", "norm_precision_curve", "per_sequence": {seq: {...}},
-//! "per_attribute": {attr: {"sequences", ...}}}}}`, all scores in percent.
+//! "attributes": {attr: {"sequences", "auc", "precision", "norm_precision",
+//! ...}}}}}`, all scores in percent. On GOT-10k each tracker (and each of its
+//! sequences) also has `"ao"`, `"sr50"`, `"sr75"`, plus `"got10k_frames"` and
+//! `"got10k_success_curve"` (101 points) for the tracker.
 
 use serde_json::{json, Map, Value};
 
+use crate::metrics::got10k::Got10kScore;
 use crate::metrics::Summary;
 use crate::nonlinear::Split;
 use crate::score::TrackerScore;
@@ -34,6 +38,11 @@ pub fn markdown_table(
         out.push_str(" SA (%) |");
         rule.push_str("---:|");
     }
+    let got10k = trackers.iter().any(|t| t.got10k.is_some());
+    if got10k {
+        out.push_str(" AO (%) | SR0.5 (%) | SR0.75 (%) |");
+        rule.push_str("---:|---:|---:|");
+    }
     out.push('\n');
     out.push_str(&rule);
     out.push('\n');
@@ -50,9 +59,68 @@ pub fn markdown_table(
         if with_state_accuracy {
             out.push_str(&format!(" {} |", fmt(t.overall.summary.state_accuracy)));
         }
+        if got10k {
+            let g = t.got10k.as_ref().and_then(|g| g.overall.as_ref());
+            out.push_str(&format!(
+                " {} | {} | {} |",
+                fmt(g.map(|g| g.ao)),
+                fmt(g.map(|g| g.sr50)),
+                fmt(g.map(|g| g.sr75))
+            ));
+        }
         out.push('\n');
     }
     out
+}
+
+/// One row per attribute, one column per tracker: the headline score the
+/// paper's attribute plots rank by (AUC; Acc under the Anti-UAV protocol),
+/// with the number of videos carrying the attribute. Empty when no tracker
+/// has attribute scores.
+pub fn attribute_table(protocol: Protocol, trackers: &[TrackerScore]) -> String {
+    let mut names: Vec<(&String, usize)> = Vec::new();
+    for t in trackers {
+        for (a, g) in &t.per_attribute {
+            if !names.iter().any(|(n, _)| *n == a) {
+                names.push((a, g.sequences));
+            }
+        }
+    }
+    if names.is_empty() {
+        return String::new();
+    }
+    names.sort();
+    let metric = match protocol {
+        Protocol::AntiUav => "Acc",
+        _ => protocol.columns()[0],
+    };
+    let mut out = "| Attribute (videos) |".to_string();
+    let mut rule = "|---|".to_string();
+    for t in trackers {
+        out.push_str(&format!(" {} {metric} (%) |", t.name));
+        rule.push_str("---:|");
+    }
+    out.push('\n');
+    out.push_str(&rule);
+    out.push('\n');
+    for (a, n) in names {
+        out.push_str(&format!("| {a} ({n}) |"));
+        for t in trackers {
+            let v = t.per_attribute.get(a).and_then(|g| match protocol {
+                Protocol::AntiUav => g.summary.acc,
+                _ => Some(g.summary.auc),
+            });
+            out.push_str(&v.map_or(" – |".to_string(), |v| format!(" {v:.2} |")));
+        }
+        out.push('\n');
+    }
+    out
+}
+
+fn insert_got10k(m: &mut Map<String, Value>, g: Option<&Got10kScore>) {
+    m.insert("ao".into(), json!(g.map(|g| g.ao)));
+    m.insert("sr50".into(), json!(g.map(|g| g.sr50)));
+    m.insert("sr75".into(), json!(g.map(|g| g.sr75)));
 }
 
 fn summary_json(s: &Summary) -> Map<String, Value> {
@@ -97,10 +165,27 @@ pub fn json_report(
                 json!(n.iter().map(|v| v * 100.0).collect::<Vec<_>>()),
             );
         }
+        if let Some(g) = &t.got10k {
+            insert_got10k(&mut m, g.overall.as_ref());
+            m.insert(
+                "got10k_frames".into(),
+                json!(g.overall.as_ref().map_or(0, |o| o.frames)),
+            );
+            m.insert(
+                "got10k_success_curve".into(),
+                json!(g.overall.as_ref().map(|o| &o.success_curve)),
+            );
+        }
         let per_seq: Map<String, Value> = t
             .per_sequence
             .iter()
-            .map(|(k, s)| (k.clone(), Value::Object(summary_json(s))))
+            .map(|(k, s)| {
+                let mut e = summary_json(s);
+                if let Some(g) = &t.got10k {
+                    insert_got10k(&mut e, g.per_sequence.get(k).and_then(|g| g.as_ref()));
+                }
+                (k.clone(), Value::Object(e))
+            })
             .collect();
         m.insert("per_sequence".into(), Value::Object(per_seq));
         let per_attr: Map<String, Value> = t
@@ -112,7 +197,7 @@ pub fn json_report(
                 (k.clone(), Value::Object(a))
             })
             .collect();
-        m.insert("per_attribute".into(), Value::Object(per_attr));
+        m.insert("attributes".into(), Value::Object(per_attr));
         all.insert(t.name.clone(), Value::Object(m));
     }
     json!({"dataset": dataset, "protocol": protocol.name(), "split": split.to_string(), "trackers": all})

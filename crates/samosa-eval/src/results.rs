@@ -177,6 +177,54 @@ pub fn read_result(dir: &Path, name: &str) -> Result<Vec<BBox>, ResultError> {
     })
 }
 
+/// Every repetition of sequence `name`: the GOT-10k toolkit's
+/// `NAME/NAME_<digit>*.txt` files (name order), or else the single result
+/// [`read_result`] finds. Each with the file it came from.
+pub fn read_repetitions(dir: &Path, name: &str) -> Result<Vec<(PathBuf, Vec<BBox>)>, ResultError> {
+    let sub = dir.join(name);
+    let mut files = Vec::new();
+    if sub.is_dir() {
+        let prefix = format!("{name}_");
+        let entries = std::fs::read_dir(&sub).map_err(|source| ResultError::Io {
+            path: sub.clone(),
+            source,
+        })?;
+        for e in entries {
+            let p = e
+                .map_err(|source| ResultError::Io {
+                    path: sub.clone(),
+                    source,
+                })?
+                .path();
+            let file = p.file_name().map(|f| f.to_string_lossy().into_owned());
+            let is_repetition = file.as_deref().is_some_and(|f| {
+                f.strip_prefix(&prefix)
+                    .is_some_and(|rest| rest.starts_with(|c: char| c.is_ascii_digit()))
+                    && f.ends_with(".txt")
+            });
+            if is_repetition && p.is_file() {
+                files.push(p);
+            }
+        }
+    }
+    if files.is_empty() {
+        let boxes = read_result(dir, name)?;
+        let path = candidate_paths(dir, name)
+            .into_iter()
+            .find(|p| p.is_file())
+            .unwrap_or_else(|| dir.join(name));
+        return Ok(vec![(path, boxes)]);
+    }
+    files.sort();
+    files
+        .into_iter()
+        .map(|p| {
+            let boxes = parse_txt(&p, &read(&p)?)?;
+            Ok((p, boxes))
+        })
+        .collect()
+}
+
 /// Serializes boxes in `format`.
 pub fn format_result(boxes: &[BBox], format: ResultFormat) -> String {
     match format {

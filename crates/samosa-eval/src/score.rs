@@ -6,11 +6,12 @@ use std::path::Path;
 
 use samosa_datasets::{DatasetFormat, Sequence};
 
+use crate::metrics::got10k::{sequence_ious, Got10kScore};
 use crate::metrics::{
     average, score_sequence, DatasetCurves, MetricError, SequenceCurves, Summary,
 };
 use crate::nonlinear::{is_nonlinear_video, NonlinearThresholds, Split};
-use crate::results::{read_result, ResultError};
+use crate::results::{read_repetitions, read_result, ResultError};
 use crate::Protocol;
 
 #[derive(Debug, thiserror::Error)]
@@ -21,6 +22,13 @@ pub enum ScoreError {
     Metric {
         tracker: String,
         sequence: String,
+        #[source]
+        source: MetricError,
+    },
+    #[error("tracker {tracker}, {path}: {source}")]
+    Repetition {
+        tracker: String,
+        path: std::path::PathBuf,
         #[source]
         source: MetricError,
     },
@@ -40,6 +48,8 @@ pub struct ScoreOptions {
     pub thresholds: NonlinearThresholds,
     /// Apply pytracking's LaSOT rules (absence flags, see `metrics::pytracking`).
     pub lasot_rules: bool,
+    /// Also compute GOT-10k's AO / SR₀.₅ / SR₀.₇₅ (see `metrics::got10k`).
+    pub got10k: bool,
 }
 
 impl ScoreOptions {
@@ -50,6 +60,7 @@ impl ScoreOptions {
             split: Split::All,
             thresholds: NonlinearThresholds::default(),
             lasot_rules: matches!(format, DatasetFormat::Lasot | DatasetFormat::LasotTest),
+            got10k: format == DatasetFormat::Got10k,
         }
     }
 }
@@ -70,6 +81,52 @@ pub struct TrackerScore {
     pub curves: DatasetCurves,
     pub per_sequence: BTreeMap<String, Summary>,
     pub per_attribute: BTreeMap<String, GroupScore>,
+    /// GOT-10k's own metrics, when [`ScoreOptions::got10k`].
+    pub got10k: Option<Got10kReport>,
+}
+
+/// GOT-10k AO / SR over the whole set (frames pooled) and per sequence;
+/// `None` where no frame after the first is visible.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Got10kReport {
+    pub overall: Option<Got10kScore>,
+    pub per_sequence: BTreeMap<String, Option<Got10kScore>>,
+}
+
+/// GOT-10k's metrics of one tracker: every repetition of every sequence,
+/// frames with `cover > 0` (or, without `cover.label`, the visible ones),
+/// boxes clipped to the frame size when `meta_info.ini` gives it.
+pub fn score_got10k(
+    seqs: &[&Sequence],
+    name: &str,
+    dir: &Path,
+) -> Result<Got10kReport, ScoreError> {
+    let mut pooled = Vec::new();
+    let mut per_sequence = BTreeMap::new();
+    for s in seqs {
+        let valid: Vec<bool> = match &s.cover {
+            Some(c) => c.iter().map(|&c| c > 0).collect(),
+            None => s.visible.clone(),
+        };
+        let bound = s.image_size.map(|(w, h)| (w as f64, h as f64));
+        let mut seq_ious = Vec::new();
+        for (path, pred) in read_repetitions(dir, &s.name)? {
+            let ious = sequence_ious(&s.boxes, &valid, &pred, bound).map_err(|source| {
+                ScoreError::Repetition {
+                    tracker: name.to_string(),
+                    path,
+                    source,
+                }
+            })?;
+            seq_ious.extend(ious);
+        }
+        per_sequence.insert(s.name.clone(), Got10kScore::from_ious(&seq_ious));
+        pooled.extend(seq_ious);
+    }
+    Ok(Got10kReport {
+        overall: Got10kScore::from_ious(&pooled),
+        per_sequence,
+    })
 }
 
 /// The sequences a split keeps (nonlinearity from the ground truth).
@@ -139,11 +196,17 @@ pub fn score_tracker(
         .into_iter()
         .map(|(a, members)| (a, group(members).0))
         .collect();
+    let got10k = if opts.got10k {
+        Some(score_got10k(seqs, name, dir)?)
+    } else {
+        None
+    };
     Ok(TrackerScore {
         name: name.to_string(),
         overall,
         curves: mean,
         per_sequence,
         per_attribute,
+        got10k,
     })
 }

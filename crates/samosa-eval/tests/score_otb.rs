@@ -117,7 +117,7 @@ fn ground_truth_and_shifted_copy() {
             .abs()
             < 1e-12
     );
-    assert!(json["trackers"]["GT"]["per_attribute"]["Scale Variation"]["auc"].is_number());
+    assert!(json["trackers"]["GT"]["attributes"]["Scale Variation"]["auc"].is_number());
 
     // Plots: PNG files with both trackers.
     let files = plots::write_plots(

@@ -14,9 +14,12 @@
 //! | antiuav | IoU > 0, 0.05, …, 1 (21) | ≤ 0, 1, …, 50 px (51) | — | Acc (below), P = curve at 20 px, AUC = mean of the success curve |
 //!
 //! The per-frame rules of each protocol are documented in its module:
-//! [`pytracking`], [`trackingnet`], [`antiuav`].
+//! [`pytracking`], [`trackingnet`], [`antiuav`]. GOT-10k's own AO / SR
+//! (frame-pooled, not curve-averaged) are in [`got10k`], reported beside the
+//! pytracking numbers for GOT-10k.
 
 pub mod antiuav;
+pub mod got10k;
 pub mod pytracking;
 pub mod trackingnet;
 
@@ -31,6 +34,8 @@ pub enum MetricError {
     InvalidPrediction { frame: usize, bbox: BBox },
     #[error("{found} predicted boxes for {expected} ground-truth frames (this protocol needs at least one per frame)")]
     TooFewPredictions { expected: usize, found: usize },
+    #[error("{found} predicted boxes for {expected} ground-truth frames (this protocol needs exactly one per frame)")]
+    PredictionCount { expected: usize, found: usize },
     #[error("the ground truth is empty")]
     EmptyGroundTruth,
     #[error("{visible} visibility flags for {boxes} ground-truth boxes")]
