@@ -19,6 +19,8 @@
 
 pub mod config;
 pub mod error;
+pub mod flash;
+pub mod gelu;
 pub mod image_encoder;
 pub mod interpolate;
 pub mod neck;

@@ -123,8 +123,7 @@ impl MultiScaleAttention {
             (ho, wo) = (pooled.dim(1)?, pooled.dim(2)?);
             q = pooled.reshape((b * nh, ho * wo, hd))?;
         }
-        let q = (q * (1.0 / (hd as f64).sqrt()))?;
-        let out = attention(&q, &k, &v)?; // [B·nh, N', hd]
+        let out = attention(&q, &k, &v, 1.0 / (hd as f64).sqrt())?; // [B·nh, N', hd]
         let out = out
             .reshape((b, nh, ho * wo, hd))?
             .transpose(1, 2)?
@@ -138,11 +137,17 @@ impl MultiScaleAttention {
 /// memory, while larger ones are fresh pages that cost page faults on every call.
 const CHUNK_ELEMS: usize = 4 << 20;
 
-/// `softmax(q kᵀ) v` for `q` `[G, Nq, d]` (already scaled), `k`, `v` `[G, Nk, d]`,
-/// in query-row chunks when the `[G, Nq, Nk]` scores would be large (global attention).
-pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor> {
+/// `softmax(scale · q kᵀ) v` for `q` `[G, Nq, d]`, `k`, `v` `[G, Nk, d]`: on CPU (f32)
+/// the fused kernel of [`crate::flash`] (one task per window and block of queries);
+/// elsewhere in query-row chunks when the `[G, Nq, Nk]` scores would be large (global
+/// attention).
+pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor, scale: f64) -> Result<Tensor> {
+    if let Some(out) = crate::flash::attention(q, k, v, scale)? {
+        return Ok(out);
+    }
     let (g, nq, _) = q.dims3()?;
     let nk = k.dim(1)?;
+    let q = (q * scale)?;
     let kt = k.t()?;
     let block = |q: &Tensor| -> Result<Tensor> {
         let scores = q.matmul(&kt)?;
@@ -150,7 +155,7 @@ pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor> {
     };
     let rows = (CHUNK_ELEMS / (g * nk)).clamp(1, nq);
     if rows >= nq {
-        return block(q);
+        return block(&q);
     }
     let outs = (0..nq)
         .step_by(rows)
@@ -184,7 +189,9 @@ impl Mlp {
         let hidden = self.fc1.weight().dim(0)?;
         let rows = (CHUNK_ELEMS / hidden).clamp(1, tokens);
         let mlp = |x: &Tensor| -> Result<Tensor> {
-            Ok(self.fc2.forward(&self.fc1.forward(x)?.gelu_erf()?)?)
+            Ok(self
+                .fc2
+                .forward(&crate::gelu::gelu_erf_owned(self.fc1.forward(x)?)?)?)
         };
         if rows >= tokens {
             return mlp(x);

@@ -109,7 +109,7 @@ pub struct MemoryAttentionConfig {
     pub layer: MemoryAttentionLayerConfig,
     /// Queries per attention block off the CPU (a performance knob, not in the
     /// reference: results do not depend on it beyond float rounding). The CPU kernel
-    /// ([`crate::flash`]) uses its own blocks.
+    /// ([`hiera::flash`]) uses its own blocks.
     #[serde(default = "default_query_chunk")]
     pub query_chunk: usize,
 }

@@ -20,7 +20,6 @@
 pub mod config;
 pub mod depthwise;
 pub mod error;
-pub mod flash;
 pub mod memory_attention;
 pub mod memory_bank;
 pub mod memory_encoder;

@@ -15,13 +15,13 @@ use sam2_decoder::transformer::Attention;
 
 /// `softmax(q kᵀ / √d) v` for `q [B, h, Nq, d]`, `k [B, h, Nk, d]`, `v [B, h, Nk, dv]`
 /// (the decoder's `scaled_dot_product_attention`, reorganized for large key sets).
-/// On CPU (f32) this is the fused kernel of [`crate::flash`]. Elsewhere it runs over
+/// On CPU (f32) this is the fused kernel of [`hiera::flash`]. Elsewhere it runs over
 /// blocks of at most `chunk` queries, so that the `[chunk, Nk]` score matrix stays
 /// small (at a full SAM 2.1 bank the whole one would be 4096 × 28,736 f32, 470 MB).
 pub fn chunked_attention(q: &Tensor, k: &Tensor, v: &Tensor, chunk: usize) -> Result<Tensor> {
     let (nq, d) = (q.dim(2)?, q.dim(3)?);
     let scale = 1.0 / (d as f64).sqrt();
-    if let Some(out) = crate::flash::attention(q, k, v, scale)? {
+    if let Some(out) = hiera::flash::attention(q, k, v, scale)? {
         return Ok(out);
     }
     let chunk = chunk.max(1);
@@ -330,7 +330,7 @@ impl MemoryAttention {
                 memory_pos.dims(),
             ));
         }
-        if num_obj_ptr_tokens > m || (m - num_obj_ptr_tokens) % hw != 0 {
+        if num_obj_ptr_tokens > m || !(m - num_obj_ptr_tokens).is_multiple_of(hw) {
             return Err(value_err(
                 "num_obj_ptr_tokens",
                 format!("{num_obj_ptr_tokens} of {m} memory tokens leaves no whole number of {hw}-token frames"),

@@ -22,7 +22,7 @@ pub fn get_1d_sine_pe(
     temperature: f32,
     device: &Device,
 ) -> Result<Tensor> {
-    if dim == 0 || dim % 2 != 0 {
+    if dim == 0 || !dim.is_multiple_of(2) {
         return Err(config_err(
             "1-D sine encoding dim",
             format!("{dim} must be even and positive"),

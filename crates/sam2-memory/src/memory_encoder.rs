@@ -10,6 +10,7 @@ use crate::depthwise::DepthwiseConv2d;
 use crate::error::{config_err, shape_err, Result};
 use candle_core::{Module, Tensor};
 use candle_nn::{Conv2d, Conv2dConfig, LayerNorm, Linear, VarBuilder};
+use hiera::gelu::gelu_erf_owned;
 use hiera::PositionEmbeddingSine;
 use sam2_decoder::nn::{layer_norm, LayerNorm2d};
 
@@ -93,7 +94,7 @@ impl MaskDownSampler {
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut x = x.clone();
         for (conv, norm) in &self.stages {
-            x = norm.forward(&conv.forward(&x)?)?.gelu_erf()?;
+            x = gelu_erf_owned(norm.forward(&conv.forward(&x)?)?)?;
         }
         Ok(self.proj.forward(&x)?)
     }
@@ -113,7 +114,7 @@ pub struct CxBlock {
 
 impl CxBlock {
     pub fn new(cfg: &FuserConfig, vb: VarBuilder) -> Result<Self> {
-        if cfg.kernel_size % 2 == 0 {
+        if cfg.kernel_size.is_multiple_of(2) {
             return Err(config_err(
                 "fuser.kernel_size",
                 format!("{} must be odd", cfg.kernel_size),
@@ -138,7 +139,7 @@ impl CxBlock {
         let y = self.norm.forward(&self.dwconv.forward_nhwc(x)?)?;
         let y = self
             .pwconv2
-            .forward(&self.pwconv1.forward(&y)?.gelu_erf()?)?;
+            .forward(&gelu_erf_owned(self.pwconv1.forward(&y)?)?)?;
         let y = match &self.gamma {
             Some(g) => y.broadcast_mul(g)?,
             None => y,

@@ -37,7 +37,7 @@ impl AxialRope {
         theta: f64,
         device: &Device,
     ) -> Result<Self> {
-        if dim == 0 || dim % 4 != 0 {
+        if dim == 0 || !dim.is_multiple_of(4) {
             return Err(config_err(
                 "rope head dim",
                 format!("{dim} must be a positive multiple of 4"),
@@ -100,7 +100,7 @@ impl AxialRope {
     /// `len()`. On CPU (f32) this is one pass writing a dense result.
     pub fn apply_prefix(&self, x: &Tensor, rotated: usize) -> Result<Tensor> {
         let (b, h, n, d) = x.dims4()?;
-        if d != self.dim || rotated % self.len != 0 || rotated == 0 || rotated > n {
+        if d != self.dim || !rotated.is_multiple_of(self.len) || rotated == 0 || rotated > n {
             return Err(shape_err(
                 "RoPE input",
                 format!("[B, heads, r * {} (+ unrotated), {}]", self.len, self.dim),

@@ -126,7 +126,7 @@ fn bank_inputs_reject_bad_memories_and_pointers() {
         frame_distance: 1,
     };
     let err = p
-        .memory_inputs(&[], &[ptr.clone()], Some(1))
+        .memory_inputs(&[], std::slice::from_ref(&ptr), Some(1))
         .unwrap_err()
         .to_string();
     assert!(err.contains("at least 2 frames"), "{err}");

@@ -9,9 +9,8 @@
 //! single-threaded calls of the `gemm` crate (the matmul behind candle's CPU backend)
 //! with no allocation, synchronization or tensor bookkeeping inside the loop.
 
-use crate::error::{shape_err, value_err, Result};
-use candle_core::{CpuStorage, DType, Layout, Storage, Tensor};
-use hiera::softmax::exp_nonpositive;
+use crate::softmax::exp_nonpositive;
+use candle_core::{bail, CpuStorage, DType, Layout, Result, Storage, Tensor};
 use rayon::prelude::*;
 
 /// Queries per task. The matmul packs each key block once per task, so more queries
@@ -281,31 +280,40 @@ fn online_generic(
     }
 }
 
-/// [`attention_f32`] on candle tensors: `q [B, h, Nq, d]`, `k [B, h, Nk, d]`,
-/// `v [B, h, Nk, dv]` (any layout; copied to dense where needed) → `[B, h, Nq, dv]`.
-/// `None` unless all three are f32 on the CPU.
+/// [`attention_f32`] on candle tensors: `q [..., Nq, d]`, `k [..., Nk, d]`,
+/// `v [..., Nk, dv]` with the same leading (batch, head, window) dims, any layout
+/// (copied to dense where needed) → `[..., Nq, dv]`. `None` unless all three are f32
+/// on the CPU.
 pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor, scale: f64) -> Result<Option<Tensor>> {
     if !(q.device().is_cpu() && [q, k, v].iter().all(|t| t.dtype() == DType::F32)) {
         return Ok(None);
     }
-    let (b, h, nq, d) = q.dims4()?;
-    let (kb, kh, nk, kd) = k.dims4()?;
-    let (vb, vh, vn, dv) = v.dims4()?;
-    if (kb, kh, kd) != (b, h, d) || (vb, vh, vn) != (b, h, nk) || nk == 0 {
-        return Err(shape_err(
-            "attention keys and values",
-            format!("k [{b}, {h}, Nk > 0, {d}] and v [{b}, {h}, Nk, dv]"),
-            &[k.dims(), v.dims()].concat(),
-        ));
+    let rank = q.rank();
+    let (Some((lead, nq, d)), Some((k_lead, nk, kd)), Some((v_lead, vn, dv))) =
+        (split(q, rank), split(k, rank), split(v, rank))
+    else {
+        bail!(
+            "attention: q, k, v of one rank >= 2 expected, found {:?}, {:?}, {:?}",
+            q.dims(),
+            k.dims(),
+            v.dims()
+        )
+    };
+    if k_lead != lead || v_lead != lead || kd != d || vn != nk || nk == 0 {
+        bail!(
+            "attention keys and values: expected k [{lead:?}, Nk > 0, {d}] and v [{lead:?}, Nk, dv], found {:?} and {:?}",
+            k.dims(),
+            v.dims()
+        )
     }
     let dims = AttentionDims {
-        groups: b * h,
+        groups: lead.iter().product(),
         queries: nq,
         keys: nk,
         head_dim: d,
         value_dim: dv,
     };
-    let mut out = vec![0f32; b * h * nq * dv];
+    let mut out = vec![0f32; dims.groups * nq * dv];
     {
         let (q, k, v) = (q.contiguous()?, k.contiguous()?, v.contiguous()?);
         let (qs, ql) = q.storage_and_layout();
@@ -318,13 +326,21 @@ pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor, scale: f64) -> Result<Optio
         );
         attention_f32(qd, kd, vd, &mut out, dims, scale as f32);
     }
-    Ok(Some(Tensor::from_vec(out, (b, h, nq, dv), q.device())?))
+    let mut shape = lead.to_vec();
+    shape.extend([nq, dv]);
+    Ok(Some(Tensor::from_vec(out, shape, q.device())?))
+}
+
+/// `(leading dims, rows, columns)` of a tensor of rank `rank` (≥ 2).
+fn split(t: &Tensor, rank: usize) -> Option<(&[usize], usize, usize)> {
+    let dims = t.dims();
+    (dims.len() == rank && rank >= 2).then(|| (&dims[..rank - 2], dims[rank - 2], dims[rank - 1]))
 }
 
 fn dense_f32<'a>(storage: &'a Storage, layout: &Layout) -> Result<&'a [f32]> {
     match (storage, layout.contiguous_offsets()) {
         (Storage::Cpu(CpuStorage::F32(data)), Some((start, end))) => Ok(&data[start..end]),
-        _ => Err(value_err("attention operand", "not a dense f32 CPU tensor")),
+        _ => bail!("attention operand: not a dense f32 CPU tensor"),
     }
 }
 
