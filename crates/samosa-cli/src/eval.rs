@@ -1,19 +1,20 @@
-//! `samosa eval`: score result folders on a benchmark, report the
-//! linear/nonlinear split, pack a TrackingNet submission.
-//!
-//! `samosa eval run` (running a tracker over a dataset) needs `samosa-tracker`
-//! and is not available yet; the result-file, resume and shard logic it will
-//! use is in `samosa_eval::results`.
+//! `samosa eval`: run a tracker over a benchmark, score result folders,
+//! report the linear/nonlinear split, pack a TrackingNet submission.
 
-use std::path::PathBuf;
+mod run_loop;
+
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::{Args as ClapArgs, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use samosa_datasets::{load_dataset, DatasetFormat};
+use samosa_datasets::{load_dataset, DatasetFormat, Sequence};
 use samosa_eval::nonlinear::frame_indicators;
+use samosa_eval::results::{pending, ResultFormat, Shard};
 use samosa_eval::score::{score_tracker, select, ScoreOptions};
 use samosa_eval::{nonlinear_frame_share, plots, report, NonlinearThresholds, Protocol, Split};
+
+use crate::tracker_args::TrackerArgs;
 
 #[derive(ClapArgs)]
 pub struct Args {
@@ -23,6 +24,9 @@ pub struct Args {
 
 #[derive(Subcommand)]
 enum EvalCommand {
+    /// Run a tracker over every sequence of a dataset: one result file per
+    /// sequence, complete ones skipped (a killed run resumes), `--shard i/n` for clusters.
+    Run(RunArgs),
     /// Score one or more trackers' result folders and print a table in the paper's layout.
     Score(ScoreArgs),
     /// Report which videos of a dataset are nonlinear (the paper's "Performance in Nonlinear Scenes").
@@ -70,6 +74,26 @@ struct ScoreArgs {
 }
 
 #[derive(ClapArgs)]
+struct RunArgs {
+    #[command(flatten)]
+    data: DatasetArgs,
+    #[command(flatten)]
+    tracker: TrackerArgs,
+    /// Folder receiving one result per sequence (NAME.txt, or NAME.json for
+    /// antiuav-json) and the method configuration (config.toml).
+    #[arg(long)]
+    results: PathBuf,
+    /// Only part i of n (0-based): sequence k of the name-sorted list belongs
+    /// to part k mod n, e.g. `--shard $SLURM_ARRAY_TASK_ID/8`.
+    #[arg(long, default_value = "0/1")]
+    shard: Shard,
+    /// Track only the first N frames of each sequence (a smoke run; such
+    /// results are redone by a later run without it).
+    #[arg(long, value_name = "N")]
+    max_frames: Option<usize>,
+}
+
+#[derive(ClapArgs)]
 struct SplitArgs {
     #[command(flatten)]
     data: DatasetArgs,
@@ -102,6 +126,7 @@ fn parse_named_dir(s: &str) -> Result<(String, PathBuf), String> {
 
 pub fn run(args: Args) -> Result<()> {
     match args.command {
+        EvalCommand::Run(a) => run_tracker(a),
         EvalCommand::Score(a) => score(a),
         EvalCommand::Split(a) => split(a),
         EvalCommand::TrackingnetZip(a) => trackingnet_zip(a),
@@ -116,6 +141,90 @@ fn load(data: &DatasetArgs) -> Result<Vec<samosa_datasets::Sequence>> {
             data.root.display()
         )
     })
+}
+
+/// Refuses to mix configurations in one results folder: a resumed (or
+/// another shard's) run must use the configuration the folder was started with.
+fn check_config(dir: &Path, tracker: &TrackerArgs) -> Result<()> {
+    let path = dir.join("config.toml");
+    let Ok(existing) = std::fs::read_to_string(&path) else {
+        return Ok(());
+    };
+    let ours = tracker.method_config()?.to_toml();
+    if existing != ours {
+        bail!(
+            "{} holds results of another method configuration ({} differs from this run's; \
+             `samosa config` with the same options prints this run's). \
+             Use another --results folder, or delete that one to start over.",
+            dir.display(),
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+fn run_tracker(a: RunArgs) -> Result<()> {
+    // wrong options are reported before the dataset or the model is loaded
+    let method = a.tracker.method_config()?;
+    if a.max_frames == Some(0) {
+        bail!("--max-frames must be at least 1");
+    }
+    let seqs: Vec<Sequence> = load(&a.data)?
+        .iter()
+        .map(|s| run_loop::limit_frames(s, a.max_frames))
+        .collect();
+    let format = ResultFormat::for_dataset(a.data.dataset);
+    let todo = pending(&seqs, &a.results, format, a.shard);
+    let in_shard = (0..seqs.len()).filter(|k| a.shard.contains(*k)).count();
+    if todo.is_empty() {
+        println!(
+            "nothing to do: all {in_shard} sequences of shard {} have complete results in {}",
+            a.shard,
+            a.results.display()
+        );
+        return Ok(());
+    }
+    for s in &todo {
+        match (s.frames.first(), &s.video) {
+            (None, None) => bail!(
+                "sequence {} of {} has no images (an annotation-only layout); `eval run` needs the frames",
+                s.name,
+                a.data.root.display()
+            ),
+            (Some(first), _) if !first.is_file() => bail!(
+                "sequence {}: its first frame {} does not exist (are the images beside the annotations?)",
+                s.name,
+                first.display()
+            ),
+            _ => {}
+        }
+    }
+    check_config(&a.results, &a.tracker)?;
+    let model = a.tracker.load_model()?;
+    a.tracker.echo_config(&a.results)?;
+    eprintln!(
+        "{}: {} of {in_shard} sequences to track (shard {}), method {} (preset {})",
+        a.data.dataset,
+        todo.len(),
+        a.shard,
+        method.method.name(),
+        method.preset
+    );
+    let summary = run_loop::run_dataset(
+        &seqs,
+        &a.results,
+        format,
+        a.shard,
+        |s| a.tracker.build(&model, Some(s.num_frames())),
+        true,
+    )?;
+    println!(
+        "{} sequences tracked, {} already complete -> {}",
+        summary.written.len(),
+        summary.skipped,
+        a.results.display()
+    );
+    Ok(())
 }
 
 fn score(a: ScoreArgs) -> Result<()> {

@@ -1,0 +1,159 @@
+//! The loop behind `samosa eval run`: every pending sequence of a shard is
+//! tracked from its first ground-truth box and written as one result file.
+//!
+//! Self-contained (no `crate::` paths) so that tests include this file and
+//! drive it with a micro SAM 2.1 model.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use anyhow::{anyhow, bail, Context, Result};
+use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
+use sam2::FramePrompt;
+use samosa_datasets::Sequence;
+use samosa_eval::results::{pending, run_pending, ResultFormat, RunSummary, Shard};
+use samosa_frames::{open_source, read_image, FrameSource, RgbImage};
+use samosa_geometry::BBox;
+use samosa_tracker::Tracker;
+
+/// A tracking error carried through [`run_pending`] (which wants a
+/// `std::error::Error`; `anyhow::Error` is not one). Prints its cause chain.
+#[derive(Debug)]
+pub struct TrackFailure(pub anyhow::Error);
+
+impl fmt::Display for TrackFailure {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{:#}", self.0)
+    }
+}
+
+impl std::error::Error for TrackFailure {}
+
+/// The first `max_frames` frames of a sequence (frames, boxes and per-frame
+/// labels cut alike), for smoke runs; the sequence itself when `None`.
+pub fn limit_frames(seq: &Sequence, max_frames: Option<usize>) -> Sequence {
+    let mut s = seq.clone();
+    if let Some(m) = max_frames {
+        s.frames.truncate(m);
+        s.boxes.truncate(m);
+        s.visible.truncate(m);
+        if let Some(c) = s.cover.as_mut() {
+            c.truncate(m);
+        }
+    }
+    s
+}
+
+/// Where a sequence's frames come from.
+enum Frames<'a> {
+    Files(std::slice::Iter<'a, PathBuf>),
+    Video(Box<dyn FrameSource>),
+}
+
+impl Frames<'_> {
+    fn next(&mut self) -> Result<Option<RgbImage>> {
+        match self {
+            Frames::Files(it) => it
+                .next()
+                .map(|p| read_image(p).map_err(anyhow::Error::from))
+                .transpose(),
+            Frames::Video(src) => Ok(src.next_frame()?.map(|f| f.image)),
+        }
+    }
+}
+
+/// Tracks one sequence: `init` on frame 0 with its ground-truth box, `step`
+/// on every further frame. One box per frame: the given box on frame 0 (the
+/// OTB/LaSOT convention), then the tracker's box, `0,0,0,0` where it judges
+/// the target absent. `on_frame(i)` is called after frame `i`.
+pub fn track_sequence(
+    tracker: &mut Tracker<'_>,
+    seq: &Sequence,
+    mut on_frame: impl FnMut(usize),
+) -> Result<Vec<BBox>> {
+    let init = seq
+        .init_box()
+        .ok_or_else(|| anyhow!("{}: no first-frame box", seq.name))?;
+    let n = seq.num_frames();
+    let mut frames = if !seq.frames.is_empty() {
+        Frames::Files(seq.frames.iter())
+    } else if let Some(video) = &seq.video {
+        Frames::Video(open_source(video)?)
+    } else {
+        bail!(
+            "{}: the dataset gives no images for this sequence (an annotation-only layout); \
+             `eval run` needs the frames",
+            seq.name
+        );
+    };
+    let prompt = FramePrompt::from_box(init);
+    let mut boxes = Vec::with_capacity(n);
+    for i in 0..n {
+        let image = frames
+            .next()?
+            .ok_or_else(|| anyhow!("{}: the video ends after {i} of {n} frames", seq.name))?;
+        if i == 0 {
+            tracker
+                .init(&image, &prompt)
+                .with_context(|| format!("{}: first frame", seq.name))?;
+            boxes.push(init);
+        } else {
+            let r = tracker
+                .step(&image)
+                .with_context(|| format!("{}: frame {i}", seq.name))?;
+            boxes.push(r.bbox.unwrap_or(BBox::ZERO));
+        }
+        on_frame(i);
+    }
+    Ok(boxes)
+}
+
+/// Runs every pending sequence of `shard` (see [`pending`]) and writes its
+/// result into `dir`. `build(seq)` makes the tracker for one sequence (its
+/// length matters to SAM 2.1's temporal encoding). With `show_progress`, a
+/// bar counts sequences and another the frames (and frames/s) of the current
+/// one; they draw only on a terminal.
+pub fn run_dataset<'m>(
+    seqs: &[Sequence],
+    dir: &Path,
+    format: ResultFormat,
+    shard: Shard,
+    mut build: impl FnMut(&Sequence) -> Result<Tracker<'m>>,
+    show_progress: bool,
+) -> Result<RunSummary> {
+    let todo = pending(seqs, dir, format, shard).len();
+    let bars = MultiProgress::with_draw_target(if show_progress {
+        ProgressDrawTarget::stderr()
+    } else {
+        ProgressDrawTarget::hidden()
+    });
+    let sequences = bars.add(ProgressBar::new(todo as u64));
+    sequences.set_style(
+        ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} sequences  elapsed {elapsed}  ETA {eta}",
+        )
+        .expect("static template"),
+    );
+    let frames = bars.add(ProgressBar::new(0));
+    frames.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} frames  {per_sec}  {msg}")
+            .expect("static template"),
+    );
+    let summary = run_pending(
+        seqs,
+        dir,
+        format,
+        shard,
+        |s: &Sequence| {
+            frames.reset();
+            frames.set_length(s.num_frames() as u64);
+            frames.set_message(s.name.clone());
+            let mut tracker = build(s).map_err(TrackFailure)?;
+            track_sequence(&mut tracker, s, |_| frames.inc(1)).map_err(TrackFailure)
+        },
+        |_, _, _| sequences.inc(1),
+    );
+    frames.finish_and_clear();
+    sequences.finish_and_clear();
+    Ok(summary?)
+}
