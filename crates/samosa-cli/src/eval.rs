@@ -151,7 +151,8 @@ fn check_config(dir: &Path, tracker: &TrackerArgs) -> Result<()> {
         return Ok(());
     };
     let ours = tracker.method_config()?.to_toml();
-    if existing != ours {
+    // A prefix of ours (even empty) is another shard writing the same file right now.
+    if !ours.starts_with(&existing) {
         bail!(
             "{} holds results of another method configuration ({} differs from this run's; \
              `samosa config` with the same options prints this run's). \
@@ -201,7 +202,9 @@ fn run_tracker(a: RunArgs) -> Result<()> {
     }
     check_config(&a.results, &a.tracker)?;
     let model = a.tracker.load_model()?;
-    a.tracker.echo_config(&a.results)?;
+    if !a.results.join("config.toml").is_file() {
+        a.tracker.echo_config(&a.results)?;
+    }
     eprintln!(
         "{}: {} of {in_shard} sequences to track (shard {}), method {} (preset {})",
         a.data.dataset,
