@@ -79,8 +79,9 @@ struct RunArgs {
     data: DatasetArgs,
     #[command(flatten)]
     tracker: TrackerArgs,
-    /// Folder receiving one result per sequence (NAME.txt, or NAME.json for
-    /// antiuav-json) and the method configuration (config.toml).
+    /// Folder receiving one result per sequence in the dataset's usual layout
+    /// (NAME.txt; NAME.json for antiuav-json; NAME/NAME_001.txt and
+    /// NAME_time.txt for got10k) and the method configuration (config.toml).
     #[arg(long)]
     results: PathBuf,
     /// Only part i of n (0-based): sequence k of the name-sorted list belongs

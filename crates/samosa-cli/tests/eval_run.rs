@@ -180,3 +180,41 @@ fn frames_from_a_video_and_missing_images() {
         .to_string();
     assert!(e.contains("no-images") && e.contains("no images"), "{e}");
 }
+
+#[test]
+fn got10k_layout_with_times() {
+    let model = model();
+    let crossing = sequences().remove(1);
+    let seq = Sequence {
+        name: "GOT-10k_Test_000001".into(),
+        // the test split: only the first box is known
+        boxes: crossing.boxes[..1].to_vec(),
+        visible: vec![true],
+        frames: crossing.frames[..3].to_vec(),
+        ..Default::default()
+    };
+    let dir = scratch("got10k");
+    let built = RefCell::new(Vec::new());
+    let summary = run_loop::run_dataset(
+        std::slice::from_ref(&seq),
+        &dir,
+        ResultFormat::for_dataset(DatasetFormat::Got10k),
+        Shard::ALL,
+        |s| {
+            built.borrow_mut().push(s.name.clone());
+            tracker(&model, s)
+        },
+        false,
+    )
+    .unwrap();
+    assert_eq!(summary.written.len(), 1);
+    let sub = dir.join("GOT-10k_Test_000001");
+    let boxes = read_boxes(&sub.join("GOT-10k_Test_000001_001.txt")).unwrap();
+    assert_eq!(boxes.len(), 3);
+    assert_eq!(boxes[0], seq.boxes[0]);
+    let times = std::fs::read_to_string(sub.join("GOT-10k_Test_000001_time.txt")).unwrap();
+    let times: Vec<f64> = times.lines().map(|l| l.parse().unwrap()).collect();
+    assert_eq!(times.len(), 3);
+    assert!(times.iter().all(|t| *t > 0.0), "{times:?}");
+    assert_eq!(read_result(&dir, "GOT-10k_Test_000001").unwrap(), boxes);
+}

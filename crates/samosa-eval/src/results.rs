@@ -8,7 +8,9 @@
 //!   empty entry is "target absent");
 //! - `NAME/NAME_001.txt` — GOT-10k toolkit (first repetition).
 //!
-//! An empty prediction is [`BBox::ZERO`].
+//! An empty prediction is [`BBox::ZERO`]. We write `NAME.txt`, `NAME.json`
+//! (Anti-UAV300/600 JSON layouts) or `NAME/NAME_001.txt` (GOT-10k), see
+//! [`ResultFormat::for_dataset`].
 //!
 //! Writing is atomic (a temporary file renamed into place), so a file that
 //! exists is complete unless it has the wrong number of boxes: a killed run
@@ -62,6 +64,9 @@ pub enum ResultFormat {
     Txt,
     /// `NAME.json`, `{"res": [...]}` with `[]` for an empty prediction.
     AntiUavJson,
+    /// `NAME/NAME_001.txt`, `x,y,w,h` per line: the GOT-10k toolkit's record
+    /// of repetition 1 (what its server takes, with `NAME/NAME_time.txt`).
+    Got10k,
 }
 
 impl ResultFormat {
@@ -69,6 +74,7 @@ impl ResultFormat {
     pub fn for_dataset(format: DatasetFormat) -> Self {
         match format {
             DatasetFormat::AntiUavJson | DatasetFormat::AntiUavJsonRgb => ResultFormat::AntiUavJson,
+            DatasetFormat::Got10k => ResultFormat::Got10k,
             _ => ResultFormat::Txt,
         }
     }
@@ -77,6 +83,7 @@ impl ResultFormat {
         match self {
             ResultFormat::Txt => dir.join(format!("{name}.txt")),
             ResultFormat::AntiUavJson => dir.join(format!("{name}.json")),
+            ResultFormat::Got10k => dir.join(name).join(format!("{name}_001.txt")),
         }
     }
 }
@@ -228,7 +235,9 @@ pub fn read_repetitions(dir: &Path, name: &str) -> Result<Vec<(PathBuf, Vec<BBox
 /// Serializes boxes in `format`.
 pub fn format_result(boxes: &[BBox], format: ResultFormat) -> String {
     match format {
-        ResultFormat::Txt => boxes.iter().map(|b| format!("{b}\n")).collect(),
+        ResultFormat::Txt | ResultFormat::Got10k => {
+            boxes.iter().map(|b| format!("{b}\n")).collect()
+        }
         ResultFormat::AntiUavJson => {
             let res: Vec<String> = boxes
                 .iter()
@@ -259,12 +268,31 @@ pub fn write_result(
             source,
         }
     }
-    std::fs::create_dir_all(dir).map_err(werr(dir))?;
-    let tmp = dir.join(format!(".{name}.partial"));
+    let parent = path.parent().unwrap_or(dir);
+    std::fs::create_dir_all(parent).map_err(werr(parent))?;
+    let tmp = parent.join(format!(".{name}.partial"));
     let mut f = std::fs::File::create(&tmp).map_err(werr(&tmp))?;
     f.write_all(format_result(boxes, format).as_bytes())
         .map_err(werr(&tmp))?;
     f.sync_all().map_err(werr(&tmp))?;
+    std::fs::rename(&tmp, &path).map_err(werr(&path))?;
+    Ok(path)
+}
+
+/// Writes GOT-10k's `NAME/NAME_time.txt`: the seconds each frame took, one
+/// line per frame (`%.8f`, as the toolkit's `_record`), read by its server
+/// for the speed column. Atomic like [`write_result`].
+pub fn write_got10k_times(dir: &Path, name: &str, seconds: &[f64]) -> Result<PathBuf, ResultError> {
+    let sub = dir.join(name);
+    let path = sub.join(format!("{name}_time.txt"));
+    let werr = |p: &Path| {
+        let p = p.to_path_buf();
+        move |source| ResultError::Write { path: p, source }
+    };
+    std::fs::create_dir_all(&sub).map_err(werr(&sub))?;
+    let tmp = sub.join(format!(".{name}_time.partial"));
+    let text: String = seconds.iter().map(|t| format!("{t:.8}\n")).collect();
+    std::fs::write(&tmp, text).map_err(werr(&tmp))?;
     std::fs::rename(&tmp, &path).map_err(werr(&path))?;
     Ok(path)
 }
@@ -276,7 +304,7 @@ pub fn is_complete(dir: &Path, name: &str, format: ResultFormat, frames: usize) 
         return false;
     };
     let boxes = match format {
-        ResultFormat::Txt => parse_txt(&path, &text),
+        ResultFormat::Txt | ResultFormat::Got10k => parse_txt(&path, &text),
         ResultFormat::AntiUavJson => parse_json(&path, &text),
     };
     boxes.is_ok_and(|b| b.len() == frames)

@@ -220,3 +220,45 @@ fn run_pending_resumes_after_a_failure() {
     );
     assert!(!is_complete(u.path(), "s0", ResultFormat::Txt, 2));
 }
+
+#[test]
+fn got10k_records_are_written_in_the_toolkit_layout() {
+    let t = tempfile::tempdir().unwrap();
+    let seqs = vec![seq("GOT-10k_Val_000001", 3), seq("GOT-10k_Val_000002", 2)];
+    let f = ResultFormat::for_dataset(samosa_datasets::DatasetFormat::Got10k);
+    assert_eq!(f, ResultFormat::Got10k);
+    let p = write_result(t.path(), "GOT-10k_Val_000001", &seqs[0].boxes, f).unwrap();
+    assert_eq!(
+        p,
+        t.path()
+            .join("GOT-10k_Val_000001/GOT-10k_Val_000001_001.txt")
+    );
+    assert!(is_complete(t.path(), "GOT-10k_Val_000001", f, 3));
+    assert!(!is_complete(t.path(), "GOT-10k_Val_000001", f, 4));
+    let left: Vec<&str> = pending(&seqs, t.path(), f, Shard::ALL)
+        .iter()
+        .map(|s| s.name.as_str())
+        .collect();
+    assert_eq!(left, ["GOT-10k_Val_000002"]);
+    assert_eq!(
+        read_result(t.path(), "GOT-10k_Val_000001").unwrap(),
+        seqs[0].boxes
+    );
+    let times = samosa_eval::results::write_got10k_times(
+        t.path(),
+        "GOT-10k_Val_000001",
+        &[0.5, 0.012345678],
+    )
+    .unwrap();
+    assert_eq!(
+        fs::read_to_string(times).unwrap(),
+        "0.50000000\n0.01234568\n"
+    );
+    // no temporary files left behind
+    let names: Vec<String> = fs::read_dir(t.path().join("GOT-10k_Val_000001"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect();
+    assert!(names.is_empty(), "{names:?}");
+}

@@ -6,12 +6,15 @@
 
 use std::fmt;
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use anyhow::{anyhow, bail, Context, Result};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use sam2::FramePrompt;
 use samosa_datasets::Sequence;
-use samosa_eval::results::{pending, run_pending, ResultFormat, RunSummary, Shard};
+use samosa_eval::results::{
+    pending, run_pending, write_got10k_times, ResultFormat, RunSummary, Shard,
+};
 use samosa_frames::{open_source, read_image, FrameSource, RgbImage};
 use samosa_geometry::BBox;
 use samosa_tracker::Tracker;
@@ -112,7 +115,8 @@ pub fn track_sequence(
 /// result into `dir`. `build(seq)` makes the tracker for one sequence (its
 /// length matters to SAM 2.1's temporal encoding). With `show_progress`, a
 /// bar counts sequences and another the frames (and frames/s) of the current
-/// one; they draw only on a terminal.
+/// one; they draw only on a terminal. GOT-10k results also get the
+/// toolkit's `NAME_time.txt` (seconds per frame, frame reading included).
 pub fn run_dataset<'m>(
     seqs: &[Sequence],
     dir: &Path,
@@ -144,12 +148,25 @@ pub fn run_dataset<'m>(
         dir,
         format,
         shard,
-        |s: &Sequence| {
+        |s: &Sequence| -> Result<Vec<BBox>, TrackFailure> {
             frames.reset();
             frames.set_length(s.num_frames() as u64);
             frames.set_message(s.name.clone());
             let mut tracker = build(s).map_err(TrackFailure)?;
-            track_sequence(&mut tracker, s, |_| frames.inc(1)).map_err(TrackFailure)
+            let mut seconds = Vec::with_capacity(s.num_frames());
+            let mut last = Instant::now();
+            let boxes = track_sequence(&mut tracker, s, |_| {
+                let now = Instant::now();
+                seconds.push((now - last).as_secs_f64());
+                last = now;
+                frames.inc(1);
+            })
+            .map_err(TrackFailure)?;
+            if format == ResultFormat::Got10k {
+                // before the result, whose presence marks the sequence done
+                write_got10k_times(dir, &s.name, &seconds).map_err(|e| TrackFailure(e.into()))?;
+            }
+            Ok(boxes)
         },
         |_, _, _| sequences.inc(1),
     );
