@@ -139,3 +139,63 @@ fn track_names_an_empty_folder_and_a_box_outside_the_first_frame() {
         "{err}"
     );
 }
+
+#[test]
+fn a_wrong_method_configuration_is_reported_before_anything_is_loaded() {
+    let track = |extra: &[&str]| {
+        let mut args = vec![
+            "track",
+            "--checkpoint",
+            "/nowhere/sam2.1_hiera_tiny.pt",
+            "--frames",
+            DEMO,
+            "--init-box",
+            "75,67,73,135",
+            "--out",
+            "/tmp/samosa-cli-test-config-boxes.txt",
+        ];
+        args.extend_from_slice(extra);
+        samosa(&args)
+    };
+    let (ok, err) = track(&["--method", "samosa", "--set", "edrm.sigma_z=0.2"]);
+    assert!(!ok);
+    assert!(
+        err.contains("--set edrm.sigma_z=0.2") && err.contains("unknown field `sigma_z`"),
+        "{err}"
+    );
+    let (ok, err) = track(&["--method", "sam2.1", "--preset", "samosa_b"]);
+    assert!(
+        !ok && err.contains("does not match preset 'samosa_b'"),
+        "{err}"
+    );
+    let (ok, err) = track(&["--preset", "samosa_c"]);
+    assert!(!ok && err.contains("unknown preset 'samosa_c'"), "{err}");
+    let (ok, err) = track(&["--config", "/nowhere/ablation.toml"]);
+    assert!(!ok && err.contains("/nowhere/ablation.toml"), "{err}");
+    // a good configuration gets as far as the missing checkpoint
+    let (ok, err) = track(&["--method", "samosa", "--set", "modules.tamb=false"]);
+    assert!(
+        !ok && err.contains("no checkpoint at /nowhere/sam2.1_hiera_tiny.pt"),
+        "{err}"
+    );
+}
+
+#[test]
+fn config_prints_the_effective_configuration() {
+    let out = Command::new(env!("CARGO_BIN_EXE_samosa"))
+        .args([
+            "config",
+            "--preset",
+            "samosa_b",
+            "--set",
+            "tamb.candidates=20",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("preset = \"samosa_b\""), "{text}");
+    assert!(text.contains("detection = \"second_difference\""), "{text}");
+    assert!(text.contains("sigma_mask_iou = 0.05"), "{text}");
+    assert!(text.contains("candidates = 20"), "{text}");
+}
