@@ -84,7 +84,9 @@ pub struct MotionConfig {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub weights: Option<PathBuf>,
     /// k: chosen boxes the history holds; the predictor guides the choice once
-    /// it is full (until then the highest S_IoU is chosen).
+    /// it is full (until then the highest S_IoU is chosen). Learned predictors
+    /// must have been trained with this context (the paper's context-length rows:
+    /// `cargo run -p samosa-mp --bin train -- --context k`).
     pub context_len: usize,
     /// A chosen mask with S_IoU below this clears the history.
     pub clear_below_iou: f64,

@@ -61,9 +61,21 @@ pub fn build_predictor(
                 Path::new(&format!("(built in) weights/{file}")),
             )?,
         };
+        let path = cfg.weights.clone().unwrap_or_else(|| file.into());
+        if model.config.context != cfg.context_len {
+            return Err(samosa_mp::WeightsError::Metadata {
+                path,
+                key: "context".into(),
+                msg: format!(
+                    "the predictor reads {} past states but mp.context_len is {}; set \
+                     mp.context_len={} or use weights trained with context {}",
+                    model.config.context, cfg.context_len, model.config.context, cfg.context_len
+                ),
+            });
+        }
         let p =
             LearnedPredictor::new(name, &model).map_err(|e| samosa_mp::WeightsError::Format {
-                path: cfg.weights.clone().unwrap_or_else(|| file.into()),
+                path,
                 msg: e.to_string(),
             })?;
         Ok::<Box<dyn MotionPredictor + Send>, samosa_mp::WeightsError>(Box::new(p))

@@ -174,8 +174,17 @@ fn a_distractor_off_the_trajectory_loses_under_samosa_and_wins_under_sam21() {
 
 #[test]
 fn the_predictor_guides_only_once_its_history_is_full() {
+    // the shipped LSTM reads 5 states: another context needs other weights
+    let e = mask_policy(&with("samosa", &["mp.context_len=4"]), false)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        e.contains("samosa_mp_lstm.safetensors") && e.contains("mp.context_len=5"),
+        "{e}"
+    );
     // the prompt plus 3 tracked frames fill a history of 4 at frame 3
-    let cfg = with("samosa", &["mp.context_len=4"]);
+    let cfg = with("samosa", &["mp.context_len=4", "mp.backend=kf"]);
     let mut p = mask_policy(&cfg, false).unwrap();
     warm_up(p.as_mut(), 2, &uniform);
     let f = frame(&[target(3, 0.9), cand(40, 40, 4, 8, 0.5)], &uniform);
