@@ -140,29 +140,42 @@ fn whole_steps(frames: usize) {
     let images: Vec<_> = (0..=frames)
         .map(|i| samosa_frames::read_image(&dir.join(format!("{:04}.jpg", i + 1))).unwrap())
         .collect();
-    let mut per_method = Vec::new();
-    for preset in ["sam2.1", "samosa"] {
-        let cfg = MethodConfig::preset(preset).unwrap();
-        let mut tracker = Tracker::from_config(&model, TrackerConfig::default(), &cfg).unwrap();
-        tracker
-            .init(
+    // the two trackers step in turn on each frame, so that a change of load on
+    // a shared machine hits both alike
+    let presets = ["sam2.1", "samosa"];
+    let mut trackers: Vec<Tracker> = presets
+        .iter()
+        .map(|p| {
+            let cfg = MethodConfig::preset(p).unwrap();
+            let mut t = Tracker::from_config(&model, TrackerConfig::default(), &cfg).unwrap();
+            t.init(
                 &images[0],
                 &FramePrompt::from_box(BBox::new(205.0, 151.0, 17.0, 50.0)),
             )
             .unwrap();
-        let mut times = Vec::new();
-        for img in &images[1..] {
+            t
+        })
+        .collect();
+    let mut times = vec![Vec::new(); presets.len()];
+    for img in &images[1..] {
+        for (k, tracker) in trackers.iter_mut().enumerate() {
             let start = Instant::now();
             tracker.step(img).unwrap();
-            times.push(start.elapsed().as_secs_f64());
+            times[k].push(start.elapsed().as_secs_f64());
         }
-        let mean = times.iter().sum::<f64>() / times.len() as f64;
-        println!("{preset:>9} whole track step: mean {mean:.3} s over {frames} frames");
-        per_method.push(mean);
+    }
+    let mut means = Vec::new();
+    for (p, t) in presets.iter().zip(&times) {
+        let mean = t.iter().sum::<f64>() / t.len() as f64;
+        println!(
+            "{p:>9} whole track step: mean {mean:.3} s, median {:.3} s over {frames} frames",
+            median(t.clone())
+        );
+        means.push(mean);
     }
     println!(
-        "samosa / sam2.1 whole-step time: {:.4} (same frames, same binary; the memories differ, their count does not)",
-        per_method[1] / per_method[0]
+        "samosa / sam2.1 whole-step time: {:.4} (same frames, same binary, interleaved; the memories differ)",
+        means[1] / means[0]
     );
 }
 
