@@ -96,6 +96,19 @@ fn policy_work() {
             1e3 * median(times)
         );
     }
+    // every method boxes the candidates (1024² bilinear upsampling of 3 masks)
+    let (masks, _) = candidates(10);
+    let times: Vec<f64> = (0..20)
+        .map(|_| {
+            let start = Instant::now();
+            std::hint::black_box(samosa_tracker::tracker::candidate_boxes(&masks, 1024).unwrap());
+            start.elapsed().as_secs_f64()
+        })
+        .collect();
+    println!(
+        "all methods: candidate boxes at 1024²: median {:.3} ms",
+        1e3 * median(times)
+    );
     // memory choice on a full bank: 15 recent frames + TAMB's archive of 30
     let z = |s: &[usize]| Tensor::zeros(s, candle_core::DType::F32, &dev).unwrap();
     let out = FrameOutput {

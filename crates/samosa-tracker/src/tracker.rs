@@ -6,7 +6,7 @@ use crate::methods;
 use crate::policy::{CandidateView, MaskChoice, MaskPolicy, MemoryPolicy, Sam21};
 use candle_core::{Device, Tensor};
 use image::RgbImage;
-use sam2::postprocess::{fill_holes, logits_to_frame_mask, FrameMask};
+use sam2::postprocess::{fill_holes, logits_to_frame_mask, resize_bilinear, FrameMask};
 use sam2::preprocess::preprocess_frame;
 use sam2::{FramePrompt, Sam2Error, Sam2VideoModel};
 use samosa_geometry::{mask_to_box, BBox};
@@ -88,15 +88,19 @@ pub struct Tracker<'m> {
     device: Device,
 }
 
-/// Boxes of each candidate's low-res mask `[1, M, 256, 256]`, in `image_size`² space.
-fn candidate_boxes(low_res: &Tensor, image_size: usize) -> Result<Vec<Option<BBox>>> {
+/// Boxes of each candidate's low-res mask `[1, M, 256, 256]` upsampled (bilinear) to
+/// the `image_size`² model space, as SAMURAI and SAMOSA box their high-res masks.
+pub fn candidate_boxes(low_res: &Tensor, image_size: usize) -> Result<Vec<Option<BBox>>> {
     let (_, m, h, w) = low_res.dims4()?;
-    let scale = image_size as f64 / w as f64;
     (0..m)
         .map(|i| {
             let v = low_res.narrow(1, i, 1)?.flatten_all()?.to_vec1::<f32>()?;
-            let mask: Vec<bool> = v.iter().map(|&x| x > 0.0).collect();
-            Ok(mask_to_box(&mask, w, h).map(|b| b.scale(scale, image_size as f64 / h as f64)))
+            if v.iter().all(|&x| x <= 0.0) {
+                return Ok(None);
+            }
+            let high = resize_bilinear(&v, w, h, image_size, image_size);
+            let mask: Vec<bool> = high.iter().map(|&x| x > 0.0).collect();
+            Ok(mask_to_box(&mask, image_size, image_size))
         })
         .collect()
 }
