@@ -42,6 +42,27 @@ pub struct Args {
     /// Stop after this many frames.
     #[arg(long)]
     max_frames: Option<usize>,
+    /// Write each frame's decision as a JSON line: candidate IoUs, the chosen one,
+    /// object score, presence, the motion predictor's box, EDRM's error/recovery.
+    #[arg(long, value_name = "FILE.jsonl")]
+    decisions: Option<PathBuf>,
+}
+
+/// One line of `--decisions`.
+fn decision_line(r: &samosa_tracker::FrameResult) -> serde_json::Value {
+    let b = |b: Option<BBox>| b.map(|b| [b.x, b.y, b.w, b.h]);
+    serde_json::json!({
+        "frame": r.frame_idx,
+        "box": b(r.bbox),
+        "candidate_iou": r.candidate_iou,
+        "chosen": r.chosen,
+        "object_score_logit": r.object_score_logit,
+        "present": r.present,
+        "predicted_box": b(r.predicted_box),
+        "motion_score": r.choice.motion_score,
+        "edrm_error": r.choice.error_flagged,
+        "edrm_recovered": r.choice.recovered,
+    })
 }
 
 enum Overlay {
@@ -120,13 +141,16 @@ pub fn run(args: Args) -> Result<()> {
     prompt
         .validate(w, h)
         .with_context(|| format!("the first frame of {}", input.display()))?;
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let config_echo = config_path(&args.out);
+    args.tracker.write_config(&config_echo)?;
     let model = args.tracker.load_model()?;
     let total = source
         .len()
         .map(|n| args.max_frames.map_or(n, |m| m.min(n)));
     let mut tracker = args.tracker.build(&model, total)?;
-    let config_echo = config_path(&args.out);
-    args.tracker.write_config(&config_echo)?;
     let mut out = std::io::BufWriter::new(
         std::fs::File::create(&args.out)
             .with_context(|| format!("creating {}", args.out.display()))?,
@@ -135,6 +159,12 @@ pub fn run(args: Args) -> Result<()> {
         std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
     }
     let mut overlay = args.overlay.as_deref().map(Overlay::open).transpose()?;
+    let mut decisions = match &args.decisions {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
+        )),
+        None => None,
+    };
     let bar = ProgressBar::new(total.unwrap_or(0) as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} frames  {per_sec}  ETA {eta}  {msg}")
@@ -158,6 +188,10 @@ pub fn run(args: Args) -> Result<()> {
         };
         writeln!(out, "{line_box}")?;
         out.flush()?;
+        if let Some(d) = decisions.as_mut() {
+            writeln!(d, "{}", decision_line(&r))?;
+            d.flush()?;
+        }
         if let Some(d) = &args.masks {
             let p = d.join(format!("{n:05}.png"));
             mask_image(w, h, &r.mask.pixels)
