@@ -2,20 +2,23 @@
 //!
 //! ```text
 //! cargo run --release -p samosa-tracker --example track_folder -- \
-//!     weights/sam2.1_hiera_tiny.pt assets/demo/bedroom 75,67,73,135
+//!     weights/sam2.1_hiera_tiny.pt assets/demo/bedroom 75,67,73,135 [PRESET]
 //! ```
+//!
+//! `PRESET`: sam2.1 (default), samurai, samosa, samosa_a, samosa_b.
 
 use anyhow::Context;
 use samosa_frames::{FolderSource, FrameSource};
 use samosa_geometry::BBox;
-use samosa_tracker::{Tracker, TrackerConfig};
+use samosa_tracker::{MethodConfig, Tracker, TrackerConfig};
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     anyhow::ensure!(
-        args.len() == 4,
-        "usage: track_folder CHECKPOINT FRAMES_DIR X,Y,W,H"
+        args.len() == 4 || args.len() == 5,
+        "usage: track_folder CHECKPOINT FRAMES_DIR X,Y,W,H [PRESET]"
     );
+    let method = MethodConfig::preset(args.get(4).map_or("sam2.1", String::as_str))?;
     let device = candle_core::Device::Cpu;
     let model = sam2::Sam2VideoModel::from_checkpoint(&args[1], None, &device)?;
     let first_box: BBox = args[3].parse().map_err(|e| anyhow::anyhow!("box: {e}"))?;
@@ -25,7 +28,7 @@ fn main() -> anyhow::Result<()> {
         num_frames: frames.len(),
         ..Default::default()
     };
-    let mut tracker = Tracker::sam21(&model, config);
+    let mut tracker = Tracker::from_config(&model, config, &method)?;
 
     while let Some(frame) = frames.next_frame()? {
         let result = if frame.index == 0 {
