@@ -40,8 +40,7 @@ pub enum Detection {
     /// is below `sigma_mask_iou` (when > 0), or |Δ² of w/max(h,1)| over the two
     /// stored boxes and the current one exceeds `max_second_difference`, or the
     /// same for the area normalized by the area at t−2, or the cosine to the mean
-    /// stored feature is below σ_s (OR of all). Needs ≥ 1 stored mask and ≥ 2
-    /// stored boxes.
+    /// stored feature is below σ_s (OR of all). Needs ≥ 2 stored frames.
     SecondDifference,
 }
 
@@ -298,7 +297,9 @@ impl Edrm {
                     || (c.use_semantics && s.semantic < c.sigma_s)
             }
             Detection::SecondDifference => {
-                if self.boxes.len() < 2 || self.last_mask.is_none() {
+                // the published code's masks, boxes and features are stored
+                // together: ≥ 1 stored mask and ≥ 2 stored boxes is ≥ 2 frames
+                if self.boxes.len() < 2 {
                     return false;
                 }
                 let n = self.boxes.len();

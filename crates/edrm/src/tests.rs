@@ -228,3 +228,15 @@ fn published_rule_second_differences_mask_iou_and_cosine() {
             .flagged
     );
 }
+
+#[test]
+fn published_rule_without_the_mask_test_still_detects() {
+    // samosa_a: no mask IoU test and no masks given
+    let mut e = Edrm::new(EdrmConfig {
+        detection: Detection::SecondDifference,
+        ..EdrmConfig::default()
+    });
+    e.init(&obs(0.0, 0.0, 10.0, 10.0, TARGET));
+    assert!(!e.step(0, &[obs(2.0, 0.0, 10.0, 10.0, TARGET)]).flagged);
+    assert!(e.step(0, &[obs(4.0, 0.0, 10.0, 10.0, OTHER)]).flagged);
+}
