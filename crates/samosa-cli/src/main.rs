@@ -4,6 +4,7 @@
 
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod convert;
 mod device;
 mod eval;
@@ -32,6 +33,8 @@ enum Command {
     Eval(eval::Args),
     /// Track one object through frames or a video from a box on the first frame.
     Track(track::Args),
+    /// Time a method per frame (per part of the track step) and report peak memory.
+    Bench(bench::Args),
     /// Segment one image from a box and/or clicks.
     Segment(segment::Args),
     /// Print the effective tracker configuration (a preset with a file and overrides) as TOML.
@@ -56,6 +59,7 @@ fn main() -> std::process::ExitCode {
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Track(args) => track::run(args),
+        Command::Bench(args) => bench::run(args),
         Command::Segment(args) => segment::run(args),
         Command::Convert(args) => convert::run(args),
         Command::Config(args) => tracker_args::print_config(args),

@@ -12,12 +12,11 @@ use samosa_geometry::BBox;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+/// Where the frames come from and where the object is on the first one.
 #[derive(clap::Args)]
 #[command(group(clap::ArgGroup::new("input").required(true).args(["frames", "video"])))]
 #[command(group(clap::ArgGroup::new("init").required(true).args(["init_box", "init_gt"])))]
-pub struct Args {
-    #[command(flatten)]
-    tracker: TrackerArgs,
+pub struct InputArgs {
     /// A folder of JPEG/PNG frames, in natural order.
     #[arg(long)]
     frames: Option<PathBuf>,
@@ -30,6 +29,58 @@ pub struct Args {
     /// Take the first frame's box from the first line of this ground-truth file.
     #[arg(long)]
     init_gt: Option<PathBuf>,
+}
+
+/// An opened input: the frames, the first frame's box and its prompt (checked
+/// against the frame size).
+pub struct Input {
+    pub path: PathBuf,
+    pub source: Box<dyn samosa_frames::FrameSource>,
+    pub init: BBox,
+    pub prompt: FramePrompt,
+}
+
+impl InputArgs {
+    fn first_box(&self) -> Result<BBox> {
+        if let Some(s) = &self.init_box {
+            return s
+                .parse::<BBox>()
+                .map_err(|e| anyhow::anyhow!("--init-box: {e}"));
+        }
+        let path = self.init_gt.as_ref().expect("clap requires one of them");
+        let boxes = samosa_datasets::read_boxes(path)?;
+        Ok(boxes[0])
+    }
+
+    pub fn open(&self) -> Result<Input> {
+        let init = self.first_box()?;
+        let path = self
+            .frames
+            .as_ref()
+            .or(self.video.as_ref())
+            .expect("clap requires one")
+            .clone();
+        let source = open_source(&path)?;
+        let (w, h) = source.frame_size();
+        let prompt = FramePrompt::from_box(init);
+        prompt
+            .validate(w, h)
+            .with_context(|| format!("the first frame of {}", path.display()))?;
+        Ok(Input {
+            path,
+            source,
+            init,
+            prompt,
+        })
+    }
+}
+
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    tracker: TrackerArgs,
+    #[command(flatten)]
+    input: InputArgs,
     /// One `x,y,w,h` line per frame (`0,0,0,0` where the object is judged absent).
     #[arg(long)]
     out: PathBuf,
@@ -115,32 +166,17 @@ fn config_path(out: &Path) -> PathBuf {
     out.with_file_name(format!("{stem}.config.toml"))
 }
 
-fn first_box(args: &Args) -> Result<BBox> {
-    if let Some(s) = &args.init_box {
-        return s
-            .parse::<BBox>()
-            .map_err(|e| anyhow::anyhow!("--init-box: {e}"));
-    }
-    let path = args.init_gt.as_ref().expect("clap requires one of them");
-    let boxes = samosa_datasets::read_boxes(path)?;
-    Ok(boxes[0])
-}
-
 pub fn run(args: Args) -> Result<()> {
     // a wrong configuration is reported before anything is loaded
     let method = args.tracker.method_config()?;
-    let init = first_box(&args)?;
-    let input = args
-        .frames
-        .as_ref()
-        .or(args.video.as_ref())
-        .expect("clap requires one");
-    let mut source = open_source(input)?;
+    let Input {
+        path: input,
+        mut source,
+        init,
+        prompt,
+    } = args.input.open()?;
+    let input = &input;
     let (w, h) = source.frame_size();
-    let prompt = FramePrompt::from_box(init);
-    prompt
-        .validate(w, h)
-        .with_context(|| format!("the first frame of {}", input.display()))?;
     if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }

@@ -104,20 +104,25 @@ impl MemoryBank {
         self.len() == 0
     }
 
-    /// Bytes held in tensors (memory features, position encodings, pointers, masks).
+    /// Bytes held in tensors (memory features, position encodings, pointers,
+    /// masks); a tensor shared by several frames (the memory position encoding) is
+    /// counted once.
     pub fn tensor_bytes(&self) -> usize {
-        let one = |r: &FrameRecord| {
+        let mut seen = std::collections::HashSet::new();
+        let mut bytes = 0;
+        for r in self.prompted.iter().chain(self.unprompted()) {
             let o = &r.output;
-            [
+            for t in [
                 &o.memory_features,
                 &o.memory_pos_enc,
                 &o.obj_ptr,
                 &o.low_res,
-            ]
-            .iter()
-            .map(|t| t.elem_count() * t.dtype().size_in_bytes())
-            .sum::<usize>()
-        };
-        self.prompted.iter().chain(self.unprompted()).map(one).sum()
+            ] {
+                if seen.insert(t.id()) {
+                    bytes += t.elem_count() * t.dtype().size_in_bytes();
+                }
+            }
+        }
+        bytes
     }
 }

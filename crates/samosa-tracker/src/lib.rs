@@ -36,4 +36,4 @@ pub use policy::{
     CandidateView, MaskChoice, MaskPolicy, MemoryPolicy, MemorySelection, Sam21, SamosaMask,
     SamuraiMask, TambMemory,
 };
-pub use tracker::{FrameResult, Tracker, TrackerConfig, TrackerError};
+pub use tracker::{FrameResult, StepTimes, Tracker, TrackerConfig, TrackerError};

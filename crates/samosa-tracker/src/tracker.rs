@@ -10,6 +10,7 @@ use sam2::postprocess::{fill_holes, logits_to_frame_mask, resize_bilinear, Frame
 use sam2::preprocess::preprocess_frame;
 use sam2::{FramePrompt, Sam2Error, Sam2VideoModel};
 use samosa_geometry::{mask_to_box, BBox};
+use std::time::Instant;
 
 #[derive(Debug, thiserror::Error)]
 pub enum TrackerError {
@@ -75,6 +76,35 @@ pub struct FrameResult {
     pub choice: MaskChoice,
     /// The motion predictor's box for this frame in frame pixels, when it had one.
     pub predicted_box: Option<BBox>,
+    /// Where the frame's time went (tracked frames; zeros for the prompted one).
+    pub times: StepTimes,
+}
+
+/// Seconds spent in each part of a track step (wall clock; on CUDA/Metal the
+/// parts overlap with queued work, so only the total is exact).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepTimes {
+    pub preprocess: f64,
+    pub image_encoder: f64,
+    /// Memory selection, memory attention, prompt encoder and mask decoder.
+    pub memory_attention_and_decoder: f64,
+    /// Candidate boxes and the mask policy (SAMURAI's filter, SAMOSA's MP and EDRM).
+    pub policy: f64,
+    /// Object pointer and the new memory (memory encoder).
+    pub memory_encoder: f64,
+    /// Hole filling and the frame-size mask.
+    pub postprocess: f64,
+}
+
+impl StepTimes {
+    pub fn total(&self) -> f64 {
+        self.preprocess
+            + self.image_encoder
+            + self.memory_attention_and_decoder
+            + self.policy
+            + self.memory_encoder
+            + self.postprocess
+    }
 }
 
 pub struct Tracker<'m> {
@@ -204,7 +234,7 @@ impl<'m> Tracker<'m> {
         let output = self
             .model
             .commit(&feats, &cand, chosen, true, Some(&filled))?;
-        let record = self.record(0, output, None)?;
+        let record = self.record(0, output, boxes[chosen], None)?;
         self.mask_policy.on_prompt(&view(0, &cand, &boxes), chosen);
         let result = self.result(
             0,
@@ -233,10 +263,16 @@ impl<'m> Tracker<'m> {
             });
         }
         let size = self.model.config().image_size;
-        let feats = self
-            .model
-            .image
-            .encode_image(&preprocess_frame(frame, size, &self.device)?)?;
+        let mut times = StepTimes::default();
+        let mut clock = Instant::now();
+        let mut lap = |slot: &mut f64| {
+            *slot = clock.elapsed().as_secs_f64();
+            clock = Instant::now();
+        };
+        let input = preprocess_frame(frame, size, &self.device)?;
+        lap(&mut times.preprocess);
+        let feats = self.model.image.encode_image(&input)?;
+        lap(&mut times.image_encoder);
         let sel = self.memory_policy.select(idx, &self.bank);
         let mut memories = Vec::with_capacity(sel.memories.len());
         for &(f, t_pos) in &sel.memories {
@@ -261,21 +297,27 @@ impl<'m> Tracker<'m> {
             self.config.num_frames,
             self.config.min_obj_score_logits,
         )?;
+        lap(&mut times.memory_attention_and_decoder);
         let boxes = candidate_boxes(&cand.low_res, size)?;
         let mut choice = self
             .mask_policy
             .choose(&view(idx, &cand, &boxes), &self.bank);
         choice.index = choice.index.min(cand.iou.len() - 1);
+        lap(&mut times.policy);
         let output = self
             .model
             .commit(&feats, &cand, choice.index, false, None)?;
+        lap(&mut times.memory_encoder);
         let low = output.low_res.clone();
-        let record = self.record(idx, output, choice.motion_score)?;
+        let record = self.record(idx, output, boxes[choice.index], choice.motion_score)?;
         let policy = &self.memory_policy;
         self.bank.push_keeping(record, |r| policy.keep(r));
         self.next_frame += 1;
         let filled = self.filled(&low)?;
-        self.result(idx, &filled, &cand.iou, choice, cand.object_score_logit)
+        let mut result = self.result(idx, &filled, &cand.iou, choice, cand.object_score_logit)?;
+        lap(&mut times.postprocess);
+        result.times = times;
+        Ok(result)
     }
 
     fn filled(&self, low_res: &Tensor) -> Result<Tensor> {
@@ -292,12 +334,9 @@ impl<'m> Tracker<'m> {
         &self,
         frame_idx: usize,
         output: sam2::FrameOutput,
+        model_box: Option<BBox>,
         motion_score: Option<f32>,
     ) -> Result<FrameRecord> {
-        let model_box = candidate_boxes(
-            &output.low_res.unsqueeze(0)?.unsqueeze(0)?,
-            self.model.config().image_size,
-        )?[0];
         Ok(FrameRecord {
             frame_idx,
             output,
@@ -331,6 +370,7 @@ impl<'m> Tracker<'m> {
                 .predicted_box
                 .map(|b| b.scale(w as f64 / size, h as f64 / size)),
             choice,
+            times: StepTimes::default(),
         })
     }
 }
