@@ -199,3 +199,27 @@ fn config_prints_the_effective_configuration() {
     assert!(text.contains("sigma_mask_iou = 0.05"), "{text}");
     assert!(text.contains("candidates = 20"), "{text}");
 }
+
+#[test]
+fn bench_checks_its_inputs_before_loading() {
+    let bench = |extra: &[&str]| {
+        let mut args = vec![
+            "bench",
+            "--checkpoint",
+            "/nowhere/sam2.1_hiera_tiny.pt",
+            "--frames",
+            DEMO,
+        ];
+        args.extend_from_slice(extra);
+        samosa(&args)
+    };
+    let (ok, err) = bench(&["--init-box", "75,67,73,135", "--steps", "0"]);
+    assert!(!ok && err.contains("--steps must be positive"), "{err}");
+    let (ok, err) = bench(&["--init-box", "600,67,73,135"]);
+    assert!(!ok && err.contains("the first frame of"), "{err}");
+    let (ok, err) = bench(&["--init-box", "75,67,73,135", "--method", "samosa"]);
+    assert!(
+        !ok && err.contains("no checkpoint at /nowhere/sam2.1_hiera_tiny.pt"),
+        "{err}"
+    );
+}
