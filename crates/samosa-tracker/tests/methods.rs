@@ -518,6 +518,28 @@ fn config_files_overrides_and_errors() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("missing.toml"), "{e}");
+    // motion-predictor weights that are missing or not weights
+    let e = mask_policy(
+        &with("samosa", &["mp.weights=/nowhere/mp.safetensors"]),
+        false,
+    )
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(e.contains("/nowhere/mp.safetensors"), "{e}");
+    let junk = dir.join("junk.safetensors");
+    std::fs::write(&junk, b"not weights").unwrap();
+    let e = mask_policy(
+        &with("samosa", &[&format!("mp.weights={}", junk.display())]),
+        false,
+    )
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(
+        e.contains("junk.safetensors") && e.contains("not a valid weights file"),
+        "{e}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 
