@@ -35,7 +35,7 @@ FIXTURES = os.path.join(HERE, "../tests/fixtures")
 SEED = 20250
 # preset: (config, input size, samples kept per tensor)
 PRESETS = {
-    "tiny": ("configs/sam2.1/sam2.1_hiera_t.yaml", 1024, 8192),
+    "tiny": ("configs/sam2.1/sam2.1_hiera_t.yaml", 1024, 2048),
     "small": ("configs/sam2.1/sam2.1_hiera_s.yaml", 256, 2048),
     "base_plus": ("configs/sam2.1/sam2.1_hiera_b+.yaml", 256, 2048),
     "large": ("configs/sam2.1/sam2.1_hiera_l.yaml", 256, 2048),
@@ -105,13 +105,13 @@ def units_fixture():
     seeded.whole(fx, "window.pad_hw_4", np.array(pad_hw, dtype=np.int64))
 
     pe = PositionEmbeddingSine(num_pos_feats=64, normalize=True, temperature=10000)
-    seeded.compact(fx, "sine64.12x20", pe(torch.zeros(2, 1, 12, 20)), 4096)
+    seeded.compact(fx, "sine64.12x20", pe(torch.zeros(2, 1, 12, 20)))
 
     # the trunk's background + window position embedding of the tiny preset, for a 64 x 96 patch grid
     model = build(PRESETS["tiny"][0])
     with torch.no_grad():
         pos = model.image_encoder.trunk._get_pos_embed((64, 96))
-    seeded.compact(fx, "tiny.pos_embed_64x96", pos, 4096)
+    seeded.compact(fx, "tiny.pos_embed_64x96", pos)
     seeded.save(fx, os.path.join(FIXTURES, "hiera_units.safetensors"))
 
 

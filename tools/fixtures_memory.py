@@ -23,7 +23,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import seeded  # noqa: E402
 
 SEED = 2025
-SAMPLES = 4096
+SAMPLES = seeded.SAMPLES
 torch.set_grad_enabled(False)
 
 

@@ -67,18 +67,35 @@ def fill_seeded(module, seed: int):
     return module
 
 
-def compact(out: dict, name: str, t, max_samples: int = 8192):
+SAMPLES = 2048
+PHI = 0.6180339887498949  # golden ratio conjugate
+
+
+def sample_indices(n: int, max_samples: int = SAMPLES) -> np.ndarray:
+    """Flat indices a compact fixture keeps of a tensor of n elements: all of them when
+    n <= max_samples, else one in each of max_samples equal strata, at an offset within
+    its stratum that follows the golden-ratio sequence (so the samples do not fall on a
+    lattice that could line up with a column or a channel)."""
+    if n <= max_samples:
+        return np.arange(n, dtype=np.int64)
+    i = np.arange(max_samples, dtype=np.int64)
+    lo = (i * n) // max_samples
+    hi = ((i + 1) * n) // max_samples
+    offset = np.floor(((i * PHI) % 1.0) * (hi - lo)).astype(np.int64)
+    return lo + np.minimum(offset, hi - lo - 1)
+
+
+def compact(out: dict, name: str, t, max_samples: int = SAMPLES):
     """Adds the compact form of tensor t under name (see Fixture in sam2-testkit)."""
     a = np.ascontiguousarray(np.asarray(t.detach().float().cpu().numpy() if hasattr(t, "detach") else t, dtype=np.float32))
     flat = a.reshape(-1)
     n = flat.size
-    if n <= max_samples:
-        idx = np.arange(n, dtype=np.int64)
-    else:
-        idx = (np.arange(max_samples, dtype=np.int64) * n) // max_samples
+    idx = sample_indices(n, max_samples)
+    if n > max_samples:
         # also the position of the largest magnitude, so a wrong peak is always seen
         idx = np.unique(np.append(idx, np.int64(np.argmax(np.abs(flat)))))
-    out[f"{name}.idx"] = idx
+    assert n < 2**31
+    out[f"{name}.idx"] = idx.astype(np.int32)
     out[f"{name}.val"] = flat[idx].copy()
     out[f"{name}.shape"] = np.array(a.shape, dtype=np.int64)
     out[f"{name}.absmax"] = np.array(np.abs(flat.astype(np.float64)).max(), dtype=np.float32)

@@ -109,7 +109,8 @@ pub fn shared_data_dir() -> PathBuf {
 }
 
 /// Compact expected values written by `tools/seeded.py::compact`: for a tensor
-/// `NAME`, `NAME.idx` (i64 flat indices), `NAME.val` (f32 values at them),
+/// `NAME`, `NAME.idx` (i32 flat indices: 2,048 spread over the tensor, one per equal
+/// stratum, plus the argmax of |value|), `NAME.val` (f32 values at them),
 /// `NAME.shape` (i64), `NAME.absmax`, `NAME.mean`, `NAME.std` (f32 scalars over the
 /// whole tensor).
 pub struct Fixture {
