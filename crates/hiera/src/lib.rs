@@ -17,10 +17,10 @@
 //! # Ok(()) }
 //! ```
 
+pub mod activation;
 pub mod config;
 pub mod error;
 pub mod flash;
-pub mod gelu;
 pub mod image_encoder;
 pub mod interpolate;
 pub mod neck;

@@ -5,6 +5,7 @@
 //!
 //! Internally tokens stay channels-last, `[B, H, W, C]`, as in the reference.
 
+use crate::activation::{linear_act, Pointwise};
 use crate::config::{BlockSpec, HieraConfig};
 use crate::error::{HieraError, Result};
 use crate::interpolate::interpolate_bicubic;
@@ -107,9 +108,7 @@ impl MultiScaleAttention {
         let nh = self.num_heads;
         let hd = self.dim_out / nh;
         // [B, N, 3, nh, hd] -> [3, B·nh, N, hd]
-        let qkv = self
-            .qkv
-            .forward(x)?
+        let qkv = linear_act(&self.qkv, x, Pointwise::Identity)?
             .reshape((b, h * w, 3, nh, hd))?
             .permute((2, 0, 3, 1, 4))?
             .contiguous()?
@@ -128,7 +127,7 @@ impl MultiScaleAttention {
             .reshape((b, nh, ho * wo, hd))?
             .transpose(1, 2)?
             .reshape((b, ho, wo, self.dim_out))?;
-        Ok(self.proj.forward(&out)?)
+        Ok(linear_act(&self.proj, &out, Pointwise::Identity)?)
     }
 }
 
@@ -189,9 +188,8 @@ impl Mlp {
         let hidden = self.fc1.weight().dim(0)?;
         let rows = (CHUNK_ELEMS / hidden).clamp(1, tokens);
         let mlp = |x: &Tensor| -> Result<Tensor> {
-            Ok(self
-                .fc2
-                .forward(&crate::gelu::gelu_erf_owned(self.fc1.forward(x)?)?)?)
+            let h = linear_act(&self.fc1, x, Pointwise::Gelu)?;
+            Ok(linear_act(&self.fc2, &h, Pointwise::Identity)?)
         };
         if rows >= tokens {
             return mlp(x);
@@ -249,7 +247,7 @@ impl MultiScaleBlock {
         let xn = self.norm1.forward(x)?;
         let shortcut = match &self.proj {
             Some(proj) => {
-                let s = proj.forward(&xn)?;
+                let s = linear_act(proj, &xn, Pointwise::Identity)?;
                 match self.spec.q_stride {
                     Some(stride) => max_pool_channels_last(&s, stride)?,
                     None => s,

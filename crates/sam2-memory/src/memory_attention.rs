@@ -10,6 +10,7 @@ use crate::error::{config_err, shape_err, value_err, Result};
 use crate::rope::AxialRope;
 use candle_core::{Module, Tensor};
 use candle_nn::{LayerNorm, Linear, VarBuilder};
+use hiera::activation::{linear_act, Pointwise};
 use sam2_decoder::nn::{layer_norm, Act};
 use sam2_decoder::transformer::Attention;
 
@@ -236,9 +237,12 @@ impl MemoryAttentionLayer {
                 .forward(&q, memory_keys, memory, num_k_exclude_rope)?)?;
 
         let t = self.norm3.forward(&tgt)?;
-        let t = self
-            .linear2
-            .forward(&self.act.apply(&self.linear1.forward(&t)?)?)?;
+        let act = match self.act {
+            Act::Relu => Pointwise::Relu,
+            Act::Gelu => Pointwise::Gelu,
+        };
+        let t = linear_act(&self.linear1, &t, act)?;
+        let t = linear_act(&self.linear2, &t, Pointwise::Identity)?;
         Ok((tgt + t)?)
     }
 }

@@ -10,7 +10,7 @@ use crate::depthwise::DepthwiseConv2d;
 use crate::error::{config_err, shape_err, Result};
 use candle_core::{Module, Tensor};
 use candle_nn::{Conv2d, Conv2dConfig, LayerNorm, Linear, VarBuilder};
-use hiera::gelu::gelu_erf_owned;
+use hiera::activation::{gelu_erf_owned, linear_act, Pointwise};
 use hiera::PositionEmbeddingSine;
 use sam2_decoder::nn::{layer_norm, LayerNorm2d};
 
@@ -139,7 +139,7 @@ impl CxBlock {
         let y = self.norm.forward(&self.dwconv.forward_nhwc(x)?)?;
         let y = self
             .pwconv2
-            .forward(&gelu_erf_owned(self.pwconv1.forward(&y)?)?)?;
+            .forward(&linear_act(&self.pwconv1, &y, Pointwise::Gelu)?)?;
         let y = match &self.gamma {
             Some(g) => y.broadcast_mul(g)?,
             None => y,
