@@ -6,7 +6,9 @@
    the no-memory feature, all 4 decoder outputs, the forward() selections, the
    post-processed mask's box at frame size (hole filling off).
 2. tests/fixtures/sam2_micro.pt + sam2_micro_expected.safetensors: a micro SAM 2.1
-   (same architecture, tiny widths, 256^2 input) saved with
+   (same architecture, tiny widths -- hidden 16, memory 8, trunk 4 -- 256^2 input; 286k
+   parameters, most of them the mask decoder's fixed 2048-wide MLPs and 256-wide IoU
+   head) saved with
    torch.save({"model": state_dict}) exactly as the official checkpoints are, and
    its outputs, so the .pt reader is tested on a real PyTorch file.
 
@@ -99,36 +101,39 @@ MICRO = {
     "image_encoder": {
         "_target_": "sam2.modeling.backbones.image_encoder.ImageEncoder",
         "scalp": 1,
-        "trunk": {"_target_": "sam2.modeling.backbones.hieradet.Hiera", "embed_dim": 8, "num_heads": 1,
+        "trunk": {"_target_": "sam2.modeling.backbones.hieradet.Hiera", "embed_dim": 4, "num_heads": 1,
                   "stages": [1, 1, 2, 1], "global_att_blocks": [3], "window_pos_embed_bkg_spatial_size": [4, 4],
                   "window_spec": [4, 4, 4, 2]},
         "neck": {"_target_": "sam2.modeling.backbones.image_encoder.FpnNeck",
                  "position_encoding": {"_target_": "sam2.modeling.position_encoding.PositionEmbeddingSine",
-                                       "num_pos_feats": 32, "normalize": True, "scale": None, "temperature": 10000},
-                 "d_model": 32, "backbone_channel_list": [64, 32, 16, 8], "fpn_top_down_levels": [2, 3],
+                                       "num_pos_feats": 16, "normalize": True, "scale": None, "temperature": 10000},
+                 "d_model": 16, "backbone_channel_list": [32, 16, 8, 4], "fpn_top_down_levels": [2, 3],
                  "fpn_interp_model": "nearest"},
     },
     "memory_attention": {
-        "_target_": "sam2.modeling.memory_attention.MemoryAttention", "d_model": 32, "pos_enc_at_input": True,
+        "_target_": "sam2.modeling.memory_attention.MemoryAttention", "d_model": 16, "pos_enc_at_input": True,
         "num_layers": 1,
         "layer": {"_target_": "sam2.modeling.memory_attention.MemoryAttentionLayer", "activation": "relu",
-                  "dim_feedforward": 64, "dropout": 0.1, "pos_enc_at_attn": False, "d_model": 32,
+                  "dim_feedforward": 32, "dropout": 0.1, "pos_enc_at_attn": False, "d_model": 16,
                   "pos_enc_at_cross_attn_keys": True, "pos_enc_at_cross_attn_queries": False,
                   "self_attention": {"_target_": "sam2.modeling.sam.transformer.RoPEAttention", "rope_theta": 10000.0,
-                                     "feat_sizes": [16, 16], "embedding_dim": 32, "num_heads": 1,
+                                     "feat_sizes": [16, 16], "embedding_dim": 16, "num_heads": 1,
                                      "downsample_rate": 1, "dropout": 0.1},
                   "cross_attention": {"_target_": "sam2.modeling.sam.transformer.RoPEAttention", "rope_theta": 10000.0,
-                                      "feat_sizes": [16, 16], "rope_k_repeat": True, "embedding_dim": 32,
-                                      "num_heads": 1, "downsample_rate": 1, "dropout": 0.1, "kv_in_dim": 16}},
+                                      "feat_sizes": [16, 16], "rope_k_repeat": True, "embedding_dim": 16,
+                                      "num_heads": 1, "downsample_rate": 1, "dropout": 0.1, "kv_in_dim": 8}},
     },
     "memory_encoder": {
-        "_target_": "sam2.modeling.memory_encoder.MemoryEncoder", "out_dim": 16, "in_dim": 32,
+        "_target_": "sam2.modeling.memory_encoder.MemoryEncoder", "out_dim": 8, "in_dim": 16,
         "position_encoding": {"_target_": "sam2.modeling.position_encoding.PositionEmbeddingSine",
-                              "num_pos_feats": 16, "normalize": True, "scale": None, "temperature": 10000},
-        "mask_downsampler": {"_target_": "sam2.modeling.memory_encoder.MaskDownSampler", "embed_dim": 32,
-                             "kernel_size": 3, "stride": 2, "padding": 1},
+                              "num_pos_feats": 8, "normalize": True, "scale": None, "temperature": 10000},
+        # stride 4 (two conv steps to the total stride 16, the official has four of stride 2)
+        # keeps the 1 -> 16 -> 256 channel ladder instead of 1 -> 4 -> 16 -> 64 -> 256: the
+        # 256 x 64 x 3 x 3 step alone was a quarter of the file
+        "mask_downsampler": {"_target_": "sam2.modeling.memory_encoder.MaskDownSampler", "embed_dim": 16,
+                             "kernel_size": 3, "stride": 4, "padding": 1},
         "fuser": {"_target_": "sam2.modeling.memory_encoder.Fuser", "num_layers": 1,
-                  "layer": {"_target_": "sam2.modeling.memory_encoder.CXBlock", "dim": 32, "kernel_size": 7,
+                  "layer": {"_target_": "sam2.modeling.memory_encoder.CXBlock", "dim": 16, "kernel_size": 7,
                             "padding": 3, "layer_scale_init_value": 1e-6, "use_dwconv": True}},
     },
     "num_maskmem": 7, "image_size": 256, "sigmoid_scale_for_mem_enc": 20.0, "sigmoid_bias_for_mem_enc": -10.0,

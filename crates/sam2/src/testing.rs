@@ -1,5 +1,6 @@
 //! Architectures used by the tests: the micro SAM 2.1 of `tools/fixtures_sam2.py`
-//! (same structure as the official models, tiny widths, 256² input).
+//! (same structure as the official models, tiny widths: hidden 16, memory 8, trunk 4,
+//! mask downsampler in two stride-4 steps; 256² input).
 
 use crate::model::Sam2Config;
 use hiera::{HieraConfig, ImageEncoderConfig, PositionEmbeddingSineConfig};
@@ -11,12 +12,12 @@ use sam2_memory::{
 
 /// `MICRO` in `tools/fixtures_sam2.py`.
 pub fn micro_config() -> Sam2Config {
-    let trunk = HieraConfig::new(8, 1, vec![1, 1, 2, 1], vec![4, 4, 4, 2], vec![3], [4, 4]);
+    let trunk = HieraConfig::new(4, 1, vec![1, 1, 2, 1], vec![4, 4, 4, 2], vec![3], [4, 4]);
     let mut image_encoder = ImageEncoderConfig::with_trunk(trunk);
-    image_encoder.neck.d_model = 32;
-    image_encoder.neck.position_encoding = PositionEmbeddingSineConfig::new(32);
+    image_encoder.neck.d_model = 16;
+    image_encoder.neck.position_encoding = PositionEmbeddingSineConfig::new(16);
     let rope = |base: RoPEAttentionConfig, kv: Option<usize>| RoPEAttentionConfig {
-        embedding_dim: 32,
+        embedding_dim: 16,
         feat_sizes: [16, 16],
         kv_in_dim: kv,
         ..base
@@ -25,38 +26,39 @@ pub fn micro_config() -> Sam2Config {
         variant: None,
         image_encoder,
         mask_decoder: MaskDecoderConfig {
-            transformer_dim: 32,
+            transformer_dim: 16,
             ..Default::default()
         },
         memory_attention: MemoryAttentionConfig {
-            d_model: 32,
+            d_model: 16,
             num_layers: 1,
             layer: MemoryAttentionLayerConfig {
-                d_model: 32,
-                dim_feedforward: 64,
+                d_model: 16,
+                dim_feedforward: 32,
                 self_attention: rope(RoPEAttentionConfig::sam21_self_attention(), None),
-                cross_attention: rope(RoPEAttentionConfig::sam21_cross_attention(), Some(16)),
+                cross_attention: rope(RoPEAttentionConfig::sam21_cross_attention(), Some(8)),
                 ..Default::default()
             },
             ..Default::default()
         },
         memory_encoder: MemoryEncoderConfig {
-            in_dim: 32,
-            out_dim: 16,
+            in_dim: 16,
+            out_dim: 8,
             mask_downsampler: MaskDownSamplerConfig {
-                embed_dim: 32,
+                embed_dim: 16,
+                stride: 4,
                 ..Default::default()
             },
             fuser: FuserConfig {
-                dim: 32,
+                dim: 16,
                 num_layers: 1,
                 ..Default::default()
             },
-            position_encoding: PositionEmbeddingSineConfig::new(16),
+            position_encoding: PositionEmbeddingSineConfig::new(8),
         },
         memory: MemoryConfig {
-            hidden_dim: 32,
-            mem_dim: 16,
+            hidden_dim: 16,
+            mem_dim: 8,
             ..Default::default()
         },
         image_size: 256,

@@ -29,7 +29,7 @@ fn pytorch_file_loads_and_matches_reference_then_safetensors_gives_the_same() {
     let w = &ckpt.tensors["sam_mask_decoder.iou_token.weight"];
     assert_eq!(
         w.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
-        seeded_values(2024, "sam_mask_decoder.iou_token.weight", &[1, 32])
+        seeded_values(2024, "sam_mask_decoder.iou_token.weight", &[1, 16])
     );
     let cfg = micro_config();
     let model = Sam2ImageModel::from_loaded_with_config(&ckpt, &cfg, &Device::Cpu).unwrap();
@@ -128,7 +128,7 @@ fn missing_unexpected_and_misshapen_keys_are_listed() {
     );
     ckpt.tensors.insert(
         "no_mem_embed".into(),
-        candle_core::Tensor::zeros((1, 1, 31), candle_core::DType::F32, &Device::Cpu).unwrap(),
+        candle_core::Tensor::zeros((1, 1, 15), candle_core::DType::F32, &Device::Cpu).unwrap(),
     );
     let msg = Sam2ImageModel::from_loaded_with_config(&ckpt, &micro_config(), &Device::Cpu)
         .err()
@@ -136,7 +136,7 @@ fn missing_unexpected_and_misshapen_keys_are_listed() {
         .to_string();
     assert!(msg.contains("sam2_micro.pt"), "{msg}");
     assert!(
-        msg.contains("1 missing keys: sam_mask_decoder.iou_token.weight [1, 32]"),
+        msg.contains("1 missing keys: sam_mask_decoder.iou_token.weight [1, 16]"),
         "{msg}"
     );
     assert!(
@@ -144,7 +144,7 @@ fn missing_unexpected_and_misshapen_keys_are_listed() {
         "{msg}"
     );
     assert!(
-        msg.contains("no_mem_embed: expected [1, 1, 32], found [1, 1, 31]"),
+        msg.contains("no_mem_embed: expected [1, 1, 16], found [1, 1, 15]"),
         "{msg}"
     );
 }
