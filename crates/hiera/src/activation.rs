@@ -87,16 +87,21 @@ impl candle_core::InplaceOp1 for GeluInPlace {
     }
 }
 
-/// Exact GELU. Consumes `x`: on CPU/f32/contiguous it is overwritten in place (the
-/// caller must hold the only reference, e.g. a freshly computed activation);
-/// otherwise candle's `gelu_erf`.
+/// Exact GELU. Consumes `x`: on CPU (f32) a contiguous `x` is overwritten in place
+/// (the caller must hold the only reference, e.g. a freshly computed activation) and a
+/// strided one is first copied to a dense tensor; elsewhere candle's `gelu_erf`.
 pub fn gelu_erf_owned(x: Tensor) -> Result<Tensor> {
-    if x.device().is_cpu() && x.dtype() == DType::F32 && x.is_contiguous() {
-        x.inplace_op1(&GeluInPlace)?;
-        Ok(x)
-    } else {
-        x.gelu_erf()
+    if !(x.device().is_cpu() && x.dtype() == DType::F32) {
+        return x.gelu_erf();
     }
+    // a strided view (e.g. a permuted normalization output) gets a fresh dense copy
+    let x = if x.is_contiguous() {
+        x
+    } else {
+        x.contiguous()?
+    };
+    x.inplace_op1(&GeluInPlace)?;
+    Ok(x)
 }
 
 /// The pointwise function after a linear layer's bias.
@@ -260,6 +265,22 @@ mod tests {
             .unwrap();
         let want = x.gelu_erf().unwrap();
         let ours = gelu_erf_owned(x.copy().unwrap()).unwrap();
+        // a transposed view takes the copying path and leaves its source alone
+        let xt = x.t().unwrap();
+        let strided = gelu_erf_owned(xt.clone()).unwrap();
+        let err_t = (strided - want.t().unwrap())
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(err_t < 2e-6, "strided: max abs err {err_t}");
+        assert_eq!(
+            xt.t().unwrap().to_vec2::<f32>().unwrap(),
+            x.to_vec2::<f32>().unwrap()
+        );
         let err = (ours - want)
             .unwrap()
             .abs()
