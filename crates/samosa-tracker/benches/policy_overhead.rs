@@ -56,7 +56,6 @@ fn record(frame_idx: usize, mem: &FrameOutput) -> FrameRecord {
     FrameRecord {
         frame_idx,
         output: mem.clone(),
-        model_box: None,
         motion_score: Some(0.5 + (frame_idx % 7) as f32 * 0.05),
     }
 }

@@ -3,7 +3,6 @@
 //! memory policy may still pick; no more than the policy can use.
 
 use sam2::FrameOutput;
-use samosa_geometry::BBox;
 use std::collections::VecDeque;
 
 /// One processed frame as later frames may need it.
@@ -11,8 +10,6 @@ use std::collections::VecDeque;
 pub struct FrameRecord {
     pub frame_idx: usize,
     pub output: FrameOutput,
-    /// The chosen mask's box in the 1024² model space (`None`: empty mask).
-    pub model_box: Option<BBox>,
     /// S_m of the chosen mask (IoU with the motion predictor's box), when known.
     pub motion_score: Option<f32>,
 }

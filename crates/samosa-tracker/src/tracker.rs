@@ -226,7 +226,7 @@ impl<'m> Tracker<'m> {
             self.config.min_obj_score_logits,
         )?;
         let chosen = if cand.multimask { cand.argmax_iou() } else { 0 };
-        let boxes = candidate_boxes(&cand.low_res, size)?;
+        let boxes = self.boxes(&cand)?;
         // the reference encodes the prompted frame's memory from its output mask,
         // which has had its holes filled
         let chosen_low = cand.low_res.narrow(1, chosen, 1)?.squeeze(1)?.squeeze(0)?;
@@ -234,7 +234,7 @@ impl<'m> Tracker<'m> {
         let output = self
             .model
             .commit(&feats, &cand, chosen, true, Some(&filled))?;
-        let record = self.record(0, output, boxes[chosen], None)?;
+        let record = self.record(0, output, None)?;
         self.mask_policy.on_prompt(&view(0, &cand, &boxes), chosen);
         let result = self.result(
             0,
@@ -298,7 +298,7 @@ impl<'m> Tracker<'m> {
             self.config.min_obj_score_logits,
         )?;
         lap(&mut times.memory_attention_and_decoder);
-        let boxes = candidate_boxes(&cand.low_res, size)?;
+        let boxes = self.boxes(&cand)?;
         let mut choice = self
             .mask_policy
             .choose(&view(idx, &cand, &boxes), &self.bank);
@@ -309,7 +309,7 @@ impl<'m> Tracker<'m> {
             .commit(&feats, &cand, choice.index, false, None)?;
         lap(&mut times.memory_encoder);
         let low = output.low_res.clone();
-        let record = self.record(idx, output, boxes[choice.index], choice.motion_score)?;
+        let record = self.record(idx, output, choice.motion_score)?;
         let policy = &self.memory_policy;
         self.bank.push_keeping(record, |r| policy.keep(r));
         self.next_frame += 1;
@@ -334,15 +334,22 @@ impl<'m> Tracker<'m> {
         &self,
         frame_idx: usize,
         output: sam2::FrameOutput,
-        model_box: Option<BBox>,
         motion_score: Option<f32>,
     ) -> Result<FrameRecord> {
         Ok(FrameRecord {
             frame_idx,
             output,
-            model_box,
             motion_score,
         })
+    }
+
+    /// The candidates' boxes when the mask policy reads them.
+    fn boxes(&self, cand: &sam2::FrameCandidates) -> Result<Vec<Option<BBox>>> {
+        if self.mask_policy.reads_boxes() {
+            candidate_boxes(&cand.low_res, self.model.config().image_size)
+        } else {
+            Ok(Vec::new())
+        }
     }
 
     fn result(

@@ -17,7 +17,6 @@ fn record(frame_idx: usize) -> FrameRecord {
             object_score_logit: 1.0,
             iou: 0.9,
         },
-        model_box: None,
         motion_score: None,
     }
 }

@@ -23,7 +23,8 @@ pub struct CandidateView<'a> {
     pub multimask: bool,
     /// SAM's predicted IoU of each candidate (S_IoU).
     pub iou: &'a [f32],
-    /// Each candidate mask's box in the 1024² model space (`None`: empty mask).
+    /// Each candidate mask's box in the 1024² model space (`None`: empty mask);
+    /// empty for a policy whose [`MaskPolicy::reads_boxes`] is false.
     pub boxes: &'a [Option<BBox>],
     pub object_score_logit: f32,
     /// Low-res logits of the candidates, `[1, M, 256, 256]`, when available.
@@ -65,6 +66,11 @@ pub trait MaskPolicy: Send {
     fn on_prompt(&mut self, _cand: &CandidateView, _chosen: usize) {}
     /// Forgets everything (a new video).
     fn reset(&mut self) {}
+    /// Whether `choose` reads the candidates' boxes (they cost a 1024² upsampling
+    /// of each candidate mask per frame).
+    fn reads_boxes(&self) -> bool {
+        true
+    }
 }
 
 /// Which stored frames the next frame attends to.

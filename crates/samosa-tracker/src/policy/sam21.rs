@@ -34,6 +34,10 @@ impl MaskPolicy for Sam21 {
     fn choose(&mut self, cand: &CandidateView, _bank: &MemoryBank) -> MaskChoice {
         MaskChoice::index(if cand.multimask { argmax(cand.iou) } else { 0 })
     }
+
+    fn reads_boxes(&self) -> bool {
+        false
+    }
 }
 
 impl MemoryPolicy for Sam21 {
