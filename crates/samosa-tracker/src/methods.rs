@@ -11,6 +11,7 @@ pub fn mask_policy(
     large_model: bool,
 ) -> Result<Box<dyn MaskPolicy>, samosa_mp::WeightsError> {
     Ok(match method.method {
+        // the mask rule reads no memory sizes
         Method::Sam21 => Box::new(Sam21::new(7, 16, None)),
         Method::Samurai => {
             let default_w = if large_model { 0.15 } else { 0.25 };

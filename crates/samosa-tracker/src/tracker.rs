@@ -175,9 +175,12 @@ impl<'m> Tracker<'m> {
 
     /// The `sam2.1` method.
     pub fn sam21(model: &'m Sam2VideoModel, config: TrackerConfig) -> Self {
-        let m = &model.config().memory;
-        let policy = Sam21::new(m.num_maskmem, m.max_obj_ptrs_in_encoder, config.num_frames);
-        Self::new(model, config, Box::new(policy.clone()), Box::new(policy))
+        Self::from_config(
+            model,
+            config,
+            &MethodConfig::for_method(crate::Method::Sam21),
+        )
+        .expect("sam2.1 loads no weights")
     }
 
     /// The tracker of a method configuration (`sam2.1`, `samurai`, `samosa` and
