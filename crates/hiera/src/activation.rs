@@ -236,6 +236,7 @@ pub fn linear_act(linear: &Linear, x: &Tensor, act: Pointwise) -> Result<Tensor>
 #[cfg(test)]
 mod tests {
     use super::*;
+    use sam2_testkit::max_abs_diff;
 
     #[test]
     fn erf_matches_f64_erf() {
@@ -268,27 +269,13 @@ mod tests {
         // a transposed view takes the copying path and leaves its source alone
         let xt = x.t().unwrap();
         let strided = gelu_erf_owned(xt.clone()).unwrap();
-        let err_t = (strided - want.t().unwrap())
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let err_t = max_abs_diff(&strided, &want.t().unwrap());
         assert!(err_t < 2e-6, "strided: max abs err {err_t}");
         assert_eq!(
             xt.t().unwrap().to_vec2::<f32>().unwrap(),
             x.to_vec2::<f32>().unwrap()
         );
-        let err = (ours - want)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let err = max_abs_diff(&ours, &want);
         assert!(err < 2e-6, "max abs err {err}");
     }
 
@@ -321,14 +308,7 @@ mod tests {
         ] {
             let ours = linear_act(&lin, &x, act).unwrap();
             assert_eq!(ours.dims(), &[2, 1000, 37]);
-            let err = (ours - want)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .max_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap();
+            let err = max_abs_diff(&ours, &want);
             assert!(err < 2e-5, "{act:?}: max abs err {err}");
         }
     }

@@ -348,6 +348,7 @@ fn dense_f32<'a>(storage: &'a Storage, layout: &Layout) -> Result<&'a [f32]> {
 mod tests {
     use super::*;
     use candle_core::Device;
+    use sam2_testkit::max_abs_diff;
 
     /// Plain softmax attention in f64, one group at a time.
     fn naive(q: &[f32], k: &[f32], v: &[f32], dims: AttentionDims, scale: f64) -> Vec<f64> {
@@ -445,14 +446,7 @@ mod tests {
             .transpose(2, 3)
             .unwrap();
         let ours = attention(&qt, &k, &v, 0.5).unwrap().expect("CPU f32");
-        let err = (ours - want)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let err = max_abs_diff(&ours, &want);
         assert!(err < 1e-6, "max abs err {err}");
         let bad = attention(&q, &k, &v.narrow(2, 0, 6).unwrap(), 0.5)
             .unwrap_err()

@@ -110,6 +110,7 @@ fn depthwise_nhwc(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use sam2_testkit::max_abs_diff;
 
     #[test]
     fn matches_candle_grouped_conv() {
@@ -129,14 +130,7 @@ mod tests {
             .permute((0, 3, 1, 2))
             .unwrap();
         assert_eq!(ours.dims(), &[b, c, h, w]);
-        let err = (ours - &want)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let err = max_abs_diff(&ours, &want);
         let scale = want
             .abs()
             .unwrap()

@@ -9,6 +9,7 @@ use sam2_memory::{
     MemoryAttention, MemoryAttentionConfig, MemoryConfig, MemoryEncoder, MemoryEncoderConfig,
     MemoryParams, ObjectPointer, SpatialMemory,
 };
+use sam2_testkit::max_abs_diff;
 use sam2_testkit::{fixtures_dir, seeded_var_builder, SeededBackend};
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
@@ -221,13 +222,6 @@ fn memory_attention_runs_on_other_grids_and_depends_on_memory() {
     let a = attn.forward(&curr, &curr, &m1, &m1, 4).unwrap();
     let b = attn.forward(&curr, &curr, &m2, &m2, 4).unwrap();
     assert_eq!(a.dims(), &[1, 16, 256]);
-    let diff = (a - b)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .max_all()
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap();
+    let diff = max_abs_diff(&a, &b);
     assert!(diff > 1e-3, "output ignores the memory ({diff})");
 }

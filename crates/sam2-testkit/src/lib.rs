@@ -227,6 +227,18 @@ impl Fixture {
     }
 }
 
+/// `max |a − b|` over all elements (f32), for unit tests against a plain
+/// candle formulation.
+pub fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
+    (a - b)
+        .and_then(|d| d.abs())
+        .and_then(|d| d.flatten_all())
+        .and_then(|d| d.max(0))
+        .and_then(|d| d.to_dtype(DType::F32))
+        .and_then(|d| d.to_scalar::<f32>())
+        .expect("tensors of one shape and dtype")
+}
+
 /// Compares two tensors stored whole (small outputs): relative max error
 /// `max |ours − ref| / max |ref|`, asserted `<= tol`; returns it.
 pub fn assert_whole_close(name: &str, ours: &Tensor, reference: &Tensor, tol: f64) -> f64 {
