@@ -2,26 +2,15 @@
 //! the JSON, fixture from `tools/eval_got10k_reference.py`) and the
 //! per-attribute output (OTB's attributes; a dataset without any says so).
 
+mod common;
+use common::samosa;
 use std::path::PathBuf;
-use std::process::Command;
 
 fn got10k() -> PathBuf {
     PathBuf::from(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../samosa-eval/tests/fixtures/got10k"
     ))
-}
-
-fn samosa(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_samosa"))
-        .args(args)
-        .output()
-        .expect("run samosa");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into(),
-        String::from_utf8_lossy(&out.stderr).into(),
-    )
 }
 
 fn scratch(tag: &str) -> PathBuf {

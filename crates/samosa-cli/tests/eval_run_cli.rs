@@ -4,8 +4,9 @@
 //! folder of another configuration is refused. The tracking loop itself runs
 //! with a micro model in `eval_run.rs`.
 
+mod common;
+use common::samosa;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 fn data(rel: &str) -> PathBuf {
     PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data")).join(rel)
@@ -16,18 +17,6 @@ fn scratch(tag: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-fn samosa(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_samosa"))
-        .args(args)
-        .output()
-        .expect("run samosa");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into(),
-        String::from_utf8_lossy(&out.stderr).into(),
-    )
 }
 
 fn run_otb(results: &Path, extra: &[&str]) -> (bool, String, String) {

@@ -1,26 +1,15 @@
 //! `samosa eval score` / `samosa eval split` end to end on the real OTB
 //! sequences in shared/data/sequences/otb.
 
+mod common;
+use common::samosa;
 use std::path::PathBuf;
-use std::process::Command;
 
 fn otb() -> PathBuf {
     PathBuf::from(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../../../shared/data/sequences/otb"
     ))
-}
-
-fn samosa(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_samosa"))
-        .args(args)
-        .output()
-        .expect("run samosa");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into(),
-        String::from_utf8_lossy(&out.stderr).into(),
-    )
 }
 
 /// A fresh scratch folder holding the ground truth as a tracker's results.
