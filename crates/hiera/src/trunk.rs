@@ -52,7 +52,7 @@ pub fn max_pool_channels_last(x: &Tensor, stride: [usize; 2]) -> Result<Tensor> 
     let (n, h, w, c) = x.dims4()?;
     let [sh, sw] = stride;
     let (ho, wo) = (h / sh, w / sw);
-    if x.device().is_cpu() && x.dtype() == DType::F32 {
+    if sam2_nn::kernels::uses_kernels(&[x]) {
         let x = x.contiguous()?;
         let mut out = vec![0f32; n * ho * wo * c];
         {

@@ -6,7 +6,7 @@
 
 use crate::kernels::pointwise::{ActInPlace, AfterBias};
 use crate::kernels::{dense_f32, matmul, Epilogue, Strides};
-use candle_core::{DType, Module, Result, Tensor};
+use candle_core::{DType, Result, Tensor};
 use candle_nn::Linear;
 use serde::{Deserialize, Serialize};
 
@@ -58,7 +58,7 @@ impl Activation {
 }
 
 fn fast_path(x: &Tensor) -> bool {
-    x.device().is_cpu() && x.dtype() == DType::F32
+    crate::kernels::uses_kernels(&[x])
 }
 
 /// `x · Wᵀ + b` for a candle [`Linear`] on `x [..., in]`: on CPU (f32) the bias is
@@ -73,8 +73,8 @@ pub fn linear_act(layer: &Linear, x: &Tensor, act: Activation) -> Result<Tensor>
 }
 
 fn linear_then(layer: &Linear, x: &Tensor, act: Option<Activation>) -> Result<Tensor> {
-    if !fast_path(x) {
-        let y = layer.forward(x)?;
+    if !crate::kernels::uses_kernels(&[x, layer.weight()]) {
+        let y = linear_candle(layer, x)?;
         return match act {
             None => Ok(y),
             Some(a) => a.apply(&y),
@@ -117,9 +117,33 @@ fn linear_then(layer: &Linear, x: &Tensor, act: Option<Activation>) -> Result<Te
     Tensor::from_vec(out, out_dims, x.device())
 }
 
+/// [`linear`] on candle's ops: the product in the current precision
+/// ([`crate::kernels::candle_product`]), the bias added in f32.
+fn linear_candle(layer: &Linear, x: &Tensor) -> Result<Tensor> {
+    let w = layer.weight();
+    let (n, k) = w.dims2()?;
+    let dims = x.dims().to_vec();
+    if dims.last() != Some(&k) {
+        candle_core::bail!("linear: input {dims:?} for a weight of [{n}, {k}]")
+    }
+    let rows = x.elem_count() / k.max(1);
+    let x2 = x.reshape((rows, k))?;
+    let y = crate::kernels::candle_product([&x2, w], |[x, w]| x.matmul(&w.t()?))?;
+    let y = match layer.bias() {
+        Some(b) => y.broadcast_add(&b.to_dtype(y.dtype())?)?,
+        None => y,
+    };
+    let mut out_dims = dims;
+    if let Some(last) = out_dims.last_mut() {
+        *last = n;
+    }
+    y.reshape(out_dims)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use candle_core::Module;
     use sam2_testkit::max_abs_diff;
 
     #[test]

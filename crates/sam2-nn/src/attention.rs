@@ -5,6 +5,7 @@
 
 use crate::activation::linear;
 use crate::error::{config_err, Result};
+use crate::kernels::candle_product;
 use crate::mlp::CHUNK_ELEMS;
 use candle_core::Tensor;
 use candle_nn::{Linear, VarBuilder};
@@ -12,8 +13,9 @@ use candle_nn::{Linear, VarBuilder};
 /// `softmax(scale · q kᵀ) v` for `q [..., Nq, d]`, `k [..., Nk, d]`, `v [..., Nk, dv]`
 /// with the same leading (batch, head, window) dims → `[..., Nq, dv]`.
 ///
-/// On CPU (f32) this is the fused kernel of [`crate::kernels::attention_f32`] (online
-/// softmax over key blocks, never the whole score matrix). Elsewhere it runs over
+/// On the kernels' path ([`crate::kernels::dispatch`]: CPU, f32) this is the fused
+/// kernel of [`crate::kernels::attention_f32`] (online softmax over key blocks, never
+/// the whole score matrix). On candle's ops (CUDA, Metal) it runs over
 /// query chunks small enough that the `[chunk, Nk]` scores stay below 16 MB (at a full
 /// SAM 2.1 memory bank the whole matrix would be 4,096 × 28,736 f32, 470 MB).
 pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor, scale: f64) -> candle_core::Result<Tensor> {
@@ -29,9 +31,12 @@ pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor, scale: f64) -> candle_core:
     let groups: usize = q.dims()[..rank - 2].iter().product();
     let q = (q * scale)?;
     let kt = k.transpose(rank - 2, rank - 1)?;
+    let (kt, v) = (kt.contiguous()?, v.contiguous()?);
     let block = |q: &Tensor| -> candle_core::Result<Tensor> {
-        let scores = q.contiguous()?.matmul(&kt.contiguous()?)?;
-        crate::kernels::softmax_last_dim_owned(scores)?.matmul(&v.contiguous()?)
+        let q = q.contiguous()?;
+        let scores = candle_product([&q, &kt], |[q, kt]| q.matmul(kt))?;
+        let probs = crate::kernels::softmax_last_dim_owned(scores)?;
+        candle_product([&probs, &v], |[p, v]| p.matmul(v))
     };
     let rows = (CHUNK_ELEMS / (groups * nk).max(1)).clamp(1, nq.max(1));
     if rows >= nq {

@@ -6,7 +6,7 @@
 use crate::error::{config_err, shape_err, Result};
 use crate::kernels::pointwise::AfterBias;
 use crate::kernels::{dense_f32, depthwise_nhwc, matmul, DepthwiseDims, Epilogue, Strides};
-use candle_core::{DType, Device, Module, Tensor};
+use candle_core::{DType, Module, Tensor};
 use candle_nn::VarBuilder;
 use rayon::prelude::*;
 
@@ -117,15 +117,12 @@ impl Conv2d {
         let Some((wm, bias)) = self
             .host
             .as_ref()
-            .filter(|_| x.device().is_cpu() && x.dtype() == DType::F32)
+            .filter(|_| crate::kernels::uses_kernels(&[x]))
         else {
-            let y = x.conv2d(
-                &self.weight.to_dtype(x.dtype())?,
-                self.cfg.padding,
-                self.cfg.stride,
-                1,
-                1,
-            )?;
+            let weight = self.weight.to_dtype(x.dtype())?;
+            let y = crate::kernels::dispatch::candle_rounded_product([x, &weight], |[x, w]| {
+                x.conv2d(w, self.cfg.padding, self.cfg.stride, 1, 1)
+            })?;
             let o = self.cfg.out_channels;
             return Ok(y.broadcast_add(&self.bias.to_dtype(x.dtype())?.reshape((1, o, 1, 1))?)?);
         };
@@ -284,12 +281,8 @@ impl DepthwiseConv2d {
                 x.dims(),
             ));
         }
-        if !matches!(x.device(), Device::Cpu) || x.dtype() != DType::F32 {
-            // Other devices: candle's grouped convolution.
-            let y = x.permute((0, 3, 1, 2))?.contiguous()?;
-            let y = y.conv2d(&self.weight.to_dtype(x.dtype())?, self.k / 2, 1, 1, c)?;
-            let y = y.broadcast_add(&self.bias.to_dtype(x.dtype())?.reshape((1, c, 1, 1))?)?;
-            return Ok(y.permute((0, 2, 3, 1))?.contiguous()?);
+        if !crate::kernels::uses_kernels(&[x]) {
+            return self.forward_nhwc_ops(x);
         }
         let input = x.flatten_all()?.to_vec1::<f32>()?;
         let mut out = vec![0f32; input.len()];
@@ -302,6 +295,35 @@ impl DepthwiseConv2d {
         };
         depthwise_nhwc(&input, &self.taps, &self.bias_vec, &mut out, dims);
         Ok(Tensor::from_vec(out, (b, h, w, c), x.device())?)
+    }
+
+    /// [`Self::forward_nhwc`] on candle's ops (any device): the sum over the k² taps
+    /// of the shifted input times that tap's per-channel weight, in f32. (candle's
+    /// grouped `conv2d` would run one convolution per channel.)
+    fn forward_nhwc_ops(&self, x: &Tensor) -> Result<Tensor> {
+        let (_, h, w, c) = x.dims4()?;
+        let (k, p) = (self.k, self.k / 2);
+        let dt = x.dtype();
+        let padded = x.pad_with_zeros(1, p, p)?.pad_with_zeros(2, p, p)?;
+        // weight [C, 1, k, k] -> taps [k*k, C]
+        let taps = self
+            .weight
+            .to_dtype(dt)?
+            .reshape((c, k * k))?
+            .t()?
+            .contiguous()?;
+        let mut acc = self.bias.to_dtype(dt)?.reshape((1, 1, 1, c))?;
+        for i in 0..k {
+            let rows = padded.narrow(1, i, h)?;
+            for j in 0..k {
+                let tap = taps.narrow(0, i * k + j, 1)?.reshape((1, 1, 1, c))?;
+                acc = rows
+                    .narrow(2, j, w)?
+                    .broadcast_mul(&tap)?
+                    .broadcast_add(&acc)?;
+            }
+        }
+        Ok(acc.contiguous()?)
     }
 }
 
@@ -346,6 +368,7 @@ impl Module for ConvTranspose2x2 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use candle_core::Device;
     use sam2_testkit::max_abs_diff;
 
     #[test]

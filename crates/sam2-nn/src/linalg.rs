@@ -1,23 +1,22 @@
 //! The matrix product of tensors, on the kernels of [`crate::kernels`] on CPU (f32).
 
 use crate::kernels::{dense_f32, matmul as kernel_matmul, Epilogue, Strides};
-use candle_core::{DType, Tensor};
+use candle_core::Tensor;
 
 /// `a · b` for `a [..., M, K]` and `b [K, N]` (one matrix for every leading index of
 /// `a`) or `b [..., K, N]` with `a`'s leading dims → `[..., M, N]`. On CPU (f32) the
 /// blocked product on all threads (`b` may be any strided view, such as a
 /// transpose); elsewhere, or for other shapes, candle's `matmul`.
 pub fn matmul(a: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
-    let cpu = a.device().is_cpu() && a.dtype() == DType::F32 && b.dtype() == DType::F32;
     let (ra, rb) = (a.rank(), b.rank());
-    if !cpu || ra < 2 || !(rb == 2 || rb == ra) {
-        return a.matmul(b);
+    if !crate::kernels::uses_kernels(&[a, b]) || ra < 2 || !(rb == 2 || rb == ra) {
+        return candle_matmul(a, b);
     }
     let (m, k) = (a.dim(ra - 2)?, a.dim(ra - 1)?);
     let (kb, n) = (b.dim(rb - 2)?, b.dim(rb - 1)?);
     let lead = &a.dims()[..ra - 2];
     if kb != k || (rb == ra && &b.dims()[..rb - 2] != lead) {
-        return a.matmul(b);
+        return candle_matmul(a, b);
     }
     let batch: usize = lead.iter().product();
     let a = a.contiguous()?;
@@ -58,6 +57,18 @@ pub fn matmul(a: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
     let mut shape = lead.to_vec();
     shape.extend([m, n]);
     Tensor::from_vec(out, shape, a.device())
+}
+
+/// [`matmul`] on candle's ops, in the current precision: `b [K, N]` is broadcast
+/// over `a`'s leading dims.
+fn candle_matmul(a: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
+    crate::kernels::candle_product([a, b], |[a, b]| {
+        if a.rank() == b.rank() {
+            a.matmul(b)
+        } else {
+            a.broadcast_matmul(b)
+        }
+    })
 }
 
 #[cfg(test)]

@@ -47,7 +47,7 @@ impl Module for LayerNorm2d {
     /// channels-first kernel of [`crate::kernels::layer_norm_channels_first`];
     /// otherwise the fused last-dim layer norm on a channels-last copy.
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        if x.device().is_cpu() && x.dtype() == DType::F32 && x.is_contiguous() {
+        if crate::kernels::uses_kernels(&[x]) && x.is_contiguous() {
             if let Some((w, b)) = &self.host {
                 let (bn, c, h, wd) = x.dims4()?;
                 let (storage, layout) = x.storage_and_layout();

@@ -15,7 +15,7 @@ use super::microkernel::Tile;
 use super::round_slice;
 use super::softmax::exp_nonpositive;
 use crate::Precision;
-use candle_core::{bail, DType, Result, Tensor};
+use candle_core::{bail, Result, Tensor};
 use rayon::prelude::*;
 
 /// Queries per task: a multiple of every panel width (32, 16, 8); 4096 / 256 = 16
@@ -374,7 +374,7 @@ pub(crate) fn attention_cpu(
     v: &Tensor,
     scale: f64,
 ) -> Result<Option<Tensor>> {
-    if !(q.device().is_cpu() && [q, k, v].iter().all(|t| t.dtype() == DType::F32)) {
+    if !super::dispatch::uses_kernels(&[q, k, v]) {
         return Ok(None);
     }
     let rank = q.rank();
@@ -661,7 +661,7 @@ pub(crate) mod tests {
             .unwrap_err()
             .to_string();
         assert!(bad.contains("attention keys and values"), "{bad}");
-        let f64q = q.to_dtype(DType::F64).unwrap();
+        let f64q = q.to_dtype(candle_core::DType::F64).unwrap();
         assert!(attention_cpu(&f64q, &k, &v, 0.5).unwrap().is_none());
     }
 }

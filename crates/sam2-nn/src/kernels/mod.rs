@@ -5,12 +5,14 @@
 //! products run on the register-tiled microkernels of each instruction set;
 //! [`cpu`] detects the CPU once.
 //! Kernels take dense row-major slices and their shapes; the tensor-level entry
-//! points (with candle fallbacks for other devices) are the blocks at the crate root.
+//! points are the blocks at the crate root, and [`dispatch`] decides, in one place,
+//! whether a block runs these kernels or candle's ops (CUDA, Metal, other dtypes).
 
 #[cfg(target_arch = "x86_64")]
 mod bf16;
 pub mod cpu;
 mod depthwise;
+pub mod dispatch;
 mod flash;
 mod gemm;
 mod microkernel;
@@ -21,6 +23,7 @@ mod softmax;
 
 pub use cpu::{cpu_level, detected_level, keep_freed_memory, CpuLevel};
 pub use depthwise::{depthwise_nhwc, DepthwiseDims};
+pub use dispatch::{backend, candle_product, uses_kernels, with_backend, Backend};
 pub(crate) use flash::attention_cpu;
 pub use flash::{attention_f32, AttentionDims, K_BLOCK, Q_BLOCK};
 pub(crate) use gemm::{matmul, Epilogue};

@@ -105,10 +105,7 @@ impl candle_core::InplaceOp1 for SoftmaxLastDimInPlace {
 /// Softmax over the last dimension. Consumes `scores`: on CPU/f32/contiguous it is
 /// overwritten in place (the caller must hold the only reference).
 pub fn softmax_last_dim_owned(scores: Tensor) -> Result<Tensor> {
-    if scores.device().is_cpu()
-        && scores.dtype() == candle_core::DType::F32
-        && scores.is_contiguous()
-    {
+    if super::dispatch::uses_kernels(&[&scores]) && scores.is_contiguous() {
         scores.inplace_op1(&SoftmaxLastDimInPlace)?;
         Ok(scores)
     } else {

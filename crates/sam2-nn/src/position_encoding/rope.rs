@@ -9,7 +9,7 @@
 //! pair and `sin±` is `−sin` on even and `+sin` on odd channels.
 
 use crate::error::{config_err, shape_err, Result};
-use candle_core::{CpuStorage, DType, Device, Storage, Tensor, D};
+use candle_core::{CpuStorage, Device, Storage, Tensor, D};
 use rayon::prelude::*;
 
 /// RoPE tables for a grid of `end_x × end_y` tokens in row-major order
@@ -108,7 +108,7 @@ impl AxialRope {
                 x.dims(),
             ));
         }
-        if x.device().is_cpu() && x.dtype() == DType::F32 {
+        if crate::kernels::uses_kernels(&[x]) {
             let x = x.contiguous()?;
             let mut out = vec![0f32; x.elem_count()];
             {
