@@ -47,6 +47,23 @@ pub fn fill_holes(logits: &mut [f32], w: usize, h: usize, max_area: usize) {
     }
 }
 
+/// Low-res logits `[h, w]` bilinearly upsampled to `[1, 1, size, size]`
+/// (`F.interpolate(..., mode="bilinear", align_corners=False)`), where they are: on
+/// the host with [`resize_bilinear`] when the kernels run the model
+/// ([`sam2_nn::kernels::dispatch`]), else with candle's `upsample_bilinear2d` on the
+/// tensor's device (no round trip through the host on a GPU).
+pub fn upsample_logits(logits: &Tensor, size: usize) -> candle_core::Result<Tensor> {
+    let (h, w) = logits.dims2()?;
+    if sam2_nn::kernels::uses_kernels(&[logits]) {
+        let v = logits.flatten_all()?.to_vec1::<f32>()?;
+        let high = resize_bilinear(&v, w, h, size, size);
+        return Tensor::from_vec(high, (1, 1, size, size), logits.device());
+    }
+    logits
+        .reshape((1, 1, h, w))?
+        .upsample_bilinear2d(size, size, false)
+}
+
 /// `F.interpolate(x, size=(out_h, out_w), mode="bilinear", align_corners=False)` for one
 /// row-major `in_w × in_h` map.
 pub fn resize_bilinear(
@@ -129,6 +146,32 @@ pub fn logits_to_frame_mask(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The device path of the memory mask's upsampling (candle's
+    /// `upsample_bilinear2d`, what a GPU runs) matches the host resize.
+    #[test]
+    fn upsampled_logits_agree_on_both_paths() {
+        use sam2_nn::kernels::{with_backend, Backend};
+        let dev = candle_core::Device::Cpu;
+        let v: Vec<f32> = (0..64 * 48)
+            .map(|i| ((i * 37 % 101) as f32 - 50.0) / 7.0)
+            .collect();
+        let low = Tensor::from_vec(v, (48, 64), &dev).unwrap();
+        let host = upsample_logits(&low, 256).unwrap();
+        let ops = with_backend(Backend::CandleOps, || upsample_logits(&low, 256).unwrap());
+        assert_eq!(host.dims(), &[1, 1, 256, 256]);
+        let err = (host - ops)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(err < 1e-5, "max abs difference {err}");
+    }
 
     #[test]
     fn small_holes_are_filled_large_ones_kept() {

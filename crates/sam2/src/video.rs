@@ -340,15 +340,7 @@ impl Sam2VideoModel {
         let obj_ptr = self.memory.object_pointer(&token, &gated)?;
         let mem_src = memory_mask.unwrap_or(&low_res);
         let size = self.config().image_size;
-        let (lh, lw) = mem_src.dims2()?;
-        let high_res = crate::postprocess::resize_bilinear(
-            &mem_src.flatten_all()?.to_vec1::<f32>()?,
-            lw,
-            lh,
-            size,
-            size,
-        );
-        let high_res = Tensor::from_vec(high_res, (1, 1, size, size), token.device())?;
+        let high_res = crate::postprocess::upsample_logits(mem_src, size)?;
         let enc = self.memory.encode_new_memory(
             &self.memory_encoder,
             &features.vision_features,

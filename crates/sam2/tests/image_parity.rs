@@ -22,3 +22,24 @@ fn tiny_first_frame_matches_reference() {
     let image = parity_input(&crossing_frame_u8(), 1024).unwrap();
     common::check_first_frame(&model, &image, &fx, 1e-3);
 }
+
+/// The same parity on candle's ops, the path CUDA and Metal take
+/// (`sam2_nn::kernels::dispatch`): every hand-written CPU kernel of the image
+/// path (Hiera's attention, pooling, GELU, layer norms, convolutions, the
+/// decoder's attention and products) replaced by its candle-ops branch, run here on
+/// CPU, to the same tolerance.
+#[test]
+fn tiny_first_frame_matches_reference_on_candle_ops() {
+    use sam2_nn::kernels::{with_backend, Backend};
+    let dev = Device::Cpu;
+    with_backend(Backend::CandleOps, || {
+        let model = Sam2ImageModel::new(
+            &Sam2Config::official(Variant::Tiny),
+            seeded_var_builder(2024, &dev),
+        )
+        .unwrap();
+        let fx = Fixture::load(fixtures_dir().join("sam2_tiny_frame0.safetensors"));
+        let image = parity_input(&crossing_frame_u8(), 1024).unwrap();
+        common::check_first_frame(&model, &image, &fx, 1e-3);
+    });
+}

@@ -19,6 +19,9 @@ pub struct Args {
     /// Frames not counted at the start: the memory bank fills during the first 15.
     #[arg(long, default_value_t = 16)]
     warmup: usize,
+    /// Times each module of the per-module table is run (the median is shown).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..))]
+    module_repeats: u64,
 }
 
 /// `VmHWM` and `VmRSS` of this process in MB (Linux; `None` elsewhere).
@@ -113,7 +116,7 @@ pub fn run(args: Args) -> Result<()> {
         "products per step: {step_gflop:.0} GFLOP, {:.0} GFLOP/s over the whole step",
         step_gflop / total
     );
-    module_table(&model, &tracker, &frames[0])?;
+    module_table(&model, &tracker, &frames[0], args.module_repeats as usize)?;
     println!(
         "memory bank: {} frames, {:.1} MB of tensors",
         tracker.bank().len(),
@@ -131,6 +134,7 @@ fn module_table(
     model: &sam2::Sam2VideoModel,
     tracker: &samosa_tracker::Tracker,
     frame: &image::RgbImage,
+    repeats: usize,
 ) -> Result<()> {
     use samosa_tracker::MemoryPolicy;
     let dev = model.image.no_mem_embed.device().clone();
@@ -151,12 +155,21 @@ fn module_table(
         })
         .collect();
     let precision = model.config().precision;
+    // the median of `repeats` runs; a GPU is synchronized around each, so that a
+    // run's time is its own queued work's
     let measure = |f: &mut dyn FnMut() -> Result<()>| -> Result<(f64, f64)> {
-        let (t, c) = (std::time::Instant::now(), sam2_nn::kernels::flop_count());
-        f()?;
+        let c = sam2_nn::kernels::flop_count();
+        let mut times = Vec::with_capacity(repeats);
+        for _ in 0..repeats {
+            dev.synchronize()?;
+            let t = std::time::Instant::now();
+            f()?;
+            dev.synchronize()?;
+            times.push(t.elapsed().as_secs_f64());
+        }
         Ok((
-            t.elapsed().as_secs_f64(),
-            (sam2_nn::kernels::flop_count() - c) as f64 / 1e9,
+            median(times),
+            (sam2_nn::kernels::flop_count() - c) as f64 / 1e9 / repeats as f64,
         ))
     };
     let input = sam2::preprocess_frame(frame, model.config().image_size, &dev)?;

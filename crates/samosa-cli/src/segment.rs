@@ -44,7 +44,9 @@ pub struct Args {
     /// Scores as JSON: candidate IoUs, object score logit, chosen index.
     #[arg(long)]
     json: Option<PathBuf>,
-    #[arg(long, default_value = "cpu")]
+    /// Where the model runs: `cpu`, `cuda` (`cuda:N` for the N-th GPU; a build
+    /// with `--features cuda`) or `metal` (`metal:N`; `--features metal`).
+    #[arg(long, default_value = "cpu", value_name = "cpu|cuda[:N]|metal[:N]")]
     device: DeviceArg,
     /// Numerics of the model's products: `f32`, `bf16` or `auto` (bf16 where the CPU
     /// runs it natively, else f32).

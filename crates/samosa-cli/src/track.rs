@@ -107,6 +107,13 @@ pub struct Args {
     /// stream that `samosa replay --stream` runs without the model.
     #[arg(long, value_name = "FILE.jsonl")]
     record_stream: Option<PathBuf>,
+    /// Write each frame's model outputs for the chosen mask into this folder, one
+    /// `NNNNN.safetensors` per frame (f32): `low_res` (the mask logits before hole
+    /// filling), `maskmem` (the stored memory features), `obj_ptr` (the object
+    /// pointer). For comparing runs or devices; frames whose memory the method
+    /// did not keep are skipped.
+    #[arg(long, value_name = "DIR")]
+    logits_out: Option<PathBuf>,
 }
 
 /// The header line of `--record-stream`.
@@ -162,6 +169,7 @@ pub fn run(args: Args) -> Result<()> {
         )
         .output_opt("--decisions", args.decisions.as_deref(), Kind::File)
         .output_opt("--record-stream", args.record_stream.as_deref(), Kind::File)
+        .output_opt("--logits-out", args.logits_out.as_deref(), Kind::Folder)
         .input("--init-gt", args.input.init_gt.as_deref())
         .input("--frames", args.input.frames.as_deref())
         .input("--video", args.input.video.as_deref())
@@ -198,6 +206,7 @@ pub fn run(args: Args) -> Result<()> {
         args.overlay.as_deref(),
         args.decisions.as_deref(),
         stream,
+        args.logits_out.as_deref(),
     )?;
     args.tracker.write_config(&config_echo)?;
     let bar = ProgressBar::new(total.unwrap_or(0) as u64);
@@ -205,6 +214,7 @@ pub fn run(args: Args) -> Result<()> {
         ProgressStyle::with_template("{bar:40} {pos}/{len} frames  {per_sec}  ETA {eta}  {msg}")
             .expect("static template"),
     );
+    let started = std::time::Instant::now();
     let outcome = track_loop::track_frames(
         &mut tracker,
         source.as_mut(),
@@ -217,6 +227,7 @@ pub fn run(args: Args) -> Result<()> {
             bar.set_message(format!("object score {:+.2}", r.object_score_logit));
         },
     );
+    let seconds = started.elapsed().as_secs_f64();
     bar.finish_and_clear();
     let outcome = outcome?;
     if outcome.frames == 0 {
@@ -227,11 +238,14 @@ pub fn run(args: Args) -> Result<()> {
         }
         anyhow::bail!("{}: no frames", input.display());
     }
+    // decoding, the model and the outputs, from the first frame read to the last
+    // file written (the model's loading excluded)
     let written = format!(
-        "{} frames tracked ({}, preset {}) -> {} (configuration: {})",
+        "{} frames tracked ({}, preset {}) in {seconds:.1} s, {:.2} frames/s -> {} (configuration: {})",
         outcome.frames,
         method.method.name(),
         method.preset,
+        outcome.frames as f64 / seconds.max(1e-9),
         args.out.display(),
         config_echo.display()
     );

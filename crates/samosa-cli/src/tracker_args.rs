@@ -70,6 +70,10 @@ pub struct TrackerArgs {
     /// SAM 2.1 checkpoint (`sam2.1_hiera_*.pt` as released, or `.safetensors`),
     /// or a variant name (tiny, small, base_plus, large) for
     /// `weights/sam2.1_hiera_<variant>.pt`, downloaded and verified on first use.
+    /// `seeded:<variant>[:<seed>]` builds the variant with the parity tests' seeded
+    /// random weights instead (seed 2024 by default): no download, meaningless
+    /// masks, for timing (`samosa bench`) and for checking a device against the
+    /// reference's outputs at those weights (`tools/gpu_check.sh`).
     #[arg(long)]
     pub checkpoint: PathBuf,
     /// The variant the checkpoint must be (tiny, small, base_plus, large): it is
@@ -81,7 +85,9 @@ pub struct TrackerArgs {
     /// Keep small holes in the masks (the reference fills up to 8 low-res pixels).
     #[arg(long)]
     pub no_fill_holes: bool,
-    #[arg(long, default_value = "cpu")]
+    /// Where the model runs: `cpu`, `cuda` (`cuda:N` for the N-th GPU; a build
+    /// with `--features cuda`) or `metal` (`metal:N`; `--features metal`).
+    #[arg(long, default_value = "cpu", value_name = "cpu|cuda[:N]|metal[:N]")]
     pub device: DeviceArg,
     /// Numerics of the model's products: `f32` (the reference's), `bf16` (bf16
     /// operands, f32 sums: native on AMX / AVX512-BF16 CPUs, emulated elsewhere) or
@@ -89,6 +95,29 @@ pub struct TrackerArgs {
     /// fixes `precision`). The one used is written into the echoed configuration.
     #[arg(long, value_parser = parse_precision_arg)]
     pub precision: Option<PrecisionArg>,
+}
+
+/// The seed of `--checkpoint seeded:<variant>` (the parity tests' and fixtures' seed).
+pub const DEFAULT_WEIGHT_SEED: u64 = 2024;
+
+/// `seeded:<variant>[:<seed>]` → the variant and the seed; `None` for any other
+/// `--checkpoint`.
+pub fn seeded_checkpoint(arg: &Path) -> Result<Option<(sam2::Variant, u64)>> {
+    let Some(spec) = arg.to_str().and_then(|s| s.strip_prefix("seeded:")) else {
+        return Ok(None);
+    };
+    let (variant, seed) = match spec.split_once(':') {
+        Some((v, seed)) => (
+            v,
+            seed.parse::<u64>().with_context(|| {
+                format!("--checkpoint seeded:{spec}: the seed must be an integer")
+            })?,
+        ),
+        None => (spec, DEFAULT_WEIGHT_SEED),
+    };
+    let variant = parse_variant(variant)
+        .with_context(|| format!("--checkpoint seeded:{spec}: unknown variant {variant:?}"))?;
+    Ok(Some((variant, seed)))
 }
 
 /// `--precision`: a precision, or `auto`.
@@ -132,6 +161,26 @@ impl TrackerArgs {
 
     pub fn load_model(&self) -> Result<Sam2VideoModel> {
         let device = self.device.device()?;
+        if let Some((variant, seed)) = seeded_checkpoint(&self.checkpoint)? {
+            if let Some(v) = &self.variant {
+                let v = parse_variant(v).with_context(|| format!("--variant {v:?}"))?;
+                anyhow::ensure!(
+                    v == variant,
+                    "--checkpoint {} names the {} variant but --variant asks for {}",
+                    self.checkpoint.display(),
+                    variant.name(),
+                    v.name()
+                );
+            }
+            let mut model = Sam2VideoModel::new(
+                &sam2::Sam2Config::official(variant),
+                sam2_testkit::seeded_var_builder(seed, &device),
+            )?;
+            if let Some(precision) = self.method_config()?.precision {
+                model.set_precision(precision);
+            }
+            return Ok(model);
+        }
         let variant = match &self.variant {
             Some(v) => Some(parse_variant(v).with_context(|| format!("--variant {v:?}"))?),
             None => None,

@@ -67,6 +67,7 @@ fn a_stop_request_finishes_the_frame_and_closes_every_file() {
         dir.join("masks"),
     );
     let stream = dir.join("stream.jsonl");
+    let logits = dir.join("logits");
     tracker.set_record_stream(true);
     let sinks = track_loop::Sinks::create(
         &out,
@@ -74,6 +75,7 @@ fn a_stop_request_finishes_the_frame_and_closes_every_file() {
         Some(&gif),
         Some(&decisions),
         Some((&stream, "{\"header\": true}".into())),
+        Some(&logits),
     )
     .unwrap();
     let stop = AtomicBool::new(false);
@@ -114,11 +116,20 @@ fn a_stop_request_finishes_the_frame_and_closes_every_file() {
     let recorded = std::fs::read_to_string(&stream).unwrap();
     assert_eq!(recorded.lines().count(), 4);
     assert_eq!(recorded.lines().next().unwrap(), "{\"header\": true}");
+    // --logits-out: one file per frame with the chosen mask's outputs
+    assert_eq!(std::fs::read_dir(&logits).unwrap().count(), 3);
+    let frame2 =
+        candle_core::safetensors::load(logits.join("00002.safetensors"), &candle_core::Device::Cpu)
+            .unwrap();
+    let size = model.config().image_size;
+    assert_eq!(frame2["low_res"].dims(), &[1, 1, size / 4, size / 4]);
+    assert_eq!(frame2["obj_ptr"].dims()[0], 1);
+    assert_eq!(frame2["maskmem"].dtype(), candle_core::DType::F32);
 
     // --max-frames ends it the same way, not interrupted
     let mut tracker = Tracker::from_config(&model, TrackerConfig::default(), &method).unwrap();
     let mut source = samosa_frames::open_source(&crossing().join("img")).unwrap();
-    let sinks = track_loop::Sinks::create(&out, None, Some(&gif), None, None).unwrap();
+    let sinks = track_loop::Sinks::create(&out, None, Some(&gif), None, None, None).unwrap();
     let outcome = track_loop::track_frames(
         &mut tracker,
         source.as_mut(),
@@ -166,7 +177,7 @@ fn a_full_disk_names_the_file() {
     let init = read_first_box(&crossing().join("groundtruth_rect.txt")).unwrap();
     let mut source = samosa_frames::open_source(&crossing().join("img")).unwrap();
     let full = std::path::Path::new("/dev/full");
-    let sinks = track_loop::Sinks::create(full, None, None, None, None).unwrap();
+    let sinks = track_loop::Sinks::create(full, None, None, None, None, None).unwrap();
     let err = track_loop::track_frames(
         &mut tracker,
         source.as_mut(),

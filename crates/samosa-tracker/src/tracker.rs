@@ -123,7 +123,8 @@ pub struct FrameResult {
 }
 
 /// Seconds spent in each part of a track step (wall clock; on CUDA/Metal the
-/// parts overlap with queued work, so only the total is exact).
+/// device is synchronized at the end of each part, so that each part's time is
+/// its own work's).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct StepTimes {
     /// Resizing and normalizing the frame.
@@ -415,14 +416,18 @@ impl<'m> Tracker<'m> {
         let size = self.model.config().image_size;
         let mut times = StepTimes::default();
         let mut clock = Instant::now();
-        let mut lap = |slot: &mut f64| {
+        let device = self.device.clone();
+        let mut lap = |slot: &mut f64| -> Result<()> {
+            // queued GPU work is counted in the part that queued it
+            device.synchronize()?;
             *slot = clock.elapsed().as_secs_f64();
             clock = Instant::now();
+            Ok(())
         };
         let input = preprocess_frame(frame, size, &self.device)?;
-        lap(&mut times.preprocess);
+        lap(&mut times.preprocess)?;
         let feats = self.model.image.encode_image(&input)?;
-        lap(&mut times.image_encoder);
+        lap(&mut times.image_encoder)?;
         let sel = self.memory_policy.select(idx, &self.bank);
         let mut memories = Vec::with_capacity(sel.memories.len());
         for &(f, t_pos) in &sel.memories {
@@ -447,7 +452,7 @@ impl<'m> Tracker<'m> {
             self.config.num_frames,
             self.config.min_obj_score_logits,
         )?;
-        lap(&mut times.memory_attention_and_decoder);
+        lap(&mut times.memory_attention_and_decoder)?;
         let geometry = self.geometry(&cand)?;
         let mut choice = self
             .mask_policy
@@ -458,11 +463,11 @@ impl<'m> Tracker<'m> {
         } else {
             None
         };
-        lap(&mut times.policy);
+        lap(&mut times.policy)?;
         let output = self
             .model
             .commit(&feats, &cand, choice.index, false, None)?;
-        lap(&mut times.memory_encoder);
+        lap(&mut times.memory_encoder)?;
         let low = output.low_res.clone();
         let record = self.record(idx, output, choice.motion_score)?;
         let policy = &self.memory_policy;
@@ -470,7 +475,7 @@ impl<'m> Tracker<'m> {
         self.next_frame += 1;
         let filled = self.filled(&low)?;
         let mut result = self.result(idx, &filled, &cand.iou, choice, cand.object_score_logit)?;
-        lap(&mut times.postprocess);
+        lap(&mut times.postprocess)?;
         result.times = times;
         result.memories = sel.memories.iter().map(|&(f, _)| f).collect();
         result.stream = stream;

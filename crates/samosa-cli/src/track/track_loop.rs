@@ -174,6 +174,8 @@ pub struct Sinks {
     decisions: Option<Lines>,
     /// `--record-stream`: the candidate stream's lines (the header written).
     stream: Option<Lines>,
+    /// `--logits-out`: the folder of per-frame model outputs.
+    logits: Option<PathBuf>,
 }
 
 impl Sinks {
@@ -185,6 +187,7 @@ impl Sinks {
         overlay: Option<&Path>,
         decisions: Option<&Path>,
         stream: Option<(&Path, String)>,
+        logits: Option<&Path>,
     ) -> Result<Self> {
         let stream_path = stream.as_ref().map(|(p, _)| *p);
         for p in [Some(out), overlay, decisions, stream_path]
@@ -193,7 +196,7 @@ impl Sinks {
         {
             crate::outputs::create_parent(p)?;
         }
-        if let Some(d) = masks {
+        for d in [masks, logits].into_iter().flatten() {
             std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
         }
         let overlay = overlay.map(Overlay::create).transpose()?;
@@ -212,6 +215,7 @@ impl Sinks {
             overlay,
             decisions,
             stream,
+            logits: logits.map(Path::to_path_buf),
         })
     }
 
@@ -221,8 +225,12 @@ impl Sinks {
         frame: &image::RgbImage,
         line_box: BBox,
         r: &FrameResult,
+        record: Option<&samosa_tracker::FrameRecord>,
     ) -> Result<()> {
         self.out.line(line_box)?;
+        if let (Some(d), Some(rec)) = (&self.logits, record) {
+            write_logits(&d.join(format!("{n:05}.safetensors")), rec)?;
+        }
         if let Some(d) = self.decisions.as_mut() {
             d.line(decision_line(r))?;
         }
@@ -262,6 +270,28 @@ impl Sinks {
         ];
         results.into_iter().collect()
     }
+}
+
+/// One frame of `--logits-out`: the model's outputs for the chosen candidate, in
+/// f32, as the memory bank stores them: `low_res` (mask logits `[1, 1, 256, 256]`
+/// at 1024² input), `maskmem` (memory features `[1, 64, 64, 64]`) and `obj_ptr`
+/// (`[1, 256]`). The transfer from the device happens here, once per frame.
+fn write_logits(path: &Path, rec: &samosa_tracker::FrameRecord) -> Result<()> {
+    let host = |t: &candle_core::Tensor| -> Result<candle_core::Tensor> {
+        Ok(t.to_device(&candle_core::Device::Cpu)?
+            .to_dtype(candle_core::DType::F32)?)
+    };
+    let out = &rec.output;
+    let tensors: std::collections::HashMap<String, candle_core::Tensor> = [
+        ("low_res", host(&out.low_res.unsqueeze(0)?.unsqueeze(0)?)?),
+        ("maskmem", host(&out.memory_features)?),
+        ("obj_ptr", host(&out.obj_ptr)?),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    candle_core::safetensors::save(&tensors, path)
+        .with_context(|| format!("writing {}", path.display()))
 }
 
 /// How the loop ended.
@@ -304,7 +334,8 @@ pub fn track_frames(
                 tracker.step(&frame.image)?
             };
             let line_box = r.output_box.unwrap_or(BBox::ZERO);
-            sinks.write(n, &frame.image, line_box, &r)?;
+            let record = tracker.bank().get(r.frame_idx);
+            sinks.write(n, &frame.image, line_box, &r, record)?;
             n += 1;
             on_frame(&r);
         }
