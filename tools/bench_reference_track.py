@@ -2,9 +2,14 @@
 at tiny/1024² with seeded weights on Crossing frames, and per-module times once the
 memory bank is full; the counterpart of `cargo bench -p samosa-tracker --bench track_step`.
     /work/venv/sam2ref/bin/python tools/bench_reference_track.py [frames] [--bf16] [--threads N]
+        [--device cuda] [--frames-dir DIR]
 
-`--bf16` runs under `torch.autocast("cpu", dtype=torch.bfloat16)`, as SAM 2's README runs
-the model (oneDNN then uses AMX or AVX512-BF16 where the CPU has them).
+`--bf16` runs under `torch.autocast(device, dtype=torch.bfloat16)`, as SAM 2's README runs
+the model (oneDNN then uses AMX or AVX512-BF16 where the CPU has them; tensor cores on a
+GPU). `--device cuda` runs it on the GPU, synchronizing around each timed module so that
+its time is its own kernels'. `--frames-dir` takes the frames (`NNNN.jpg`, looped) from
+another folder than Crossing's. The last lines give the end-to-end frames/s of the
+`propagate_in_video` loop (frame 1 on; the frames are decoded by `init_state` before).
 """
 import contextlib
 import collections
@@ -20,20 +25,32 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 import seeded  # noqa: E402
 
-THREADS = int(sys.argv[sys.argv.index("--threads") + 1]) if "--threads" in sys.argv else 2
+
+def option(name, default):
+    return sys.argv[sys.argv.index(name) + 1] if name in sys.argv else default
+
+
+THREADS = int(option("--threads", 2))
+DEVICE = option("--device", "cpu")
 torch.set_num_threads(THREADS)
 torch.set_grad_enabled(False)
-CROSSING = os.path.join(HERE, "../../shared/data/sequences/otb/Crossing/img")
+CROSSING = option("--frames-dir", os.path.join(HERE, "../../shared/data/sequences/otb/Crossing/img"))
+OPTIONS_WITH_VALUES = ("--threads", "--device", "--frames-dir")
+
+
+def synchronize():
+    if DEVICE.startswith("cuda"):
+        torch.cuda.synchronize()
 
 
 def main():
     from sam2.build_sam import build_sam2_video_predictor
 
-    args = [a for i, a in enumerate(sys.argv[1:]) if not a.startswith("--") and sys.argv[i] != "--threads"]
+    args = [a for i, a in enumerate(sys.argv[1:]) if not a.startswith("--") and sys.argv[i] not in OPTIONS_WITH_VALUES]
     bf16 = "--bf16" in sys.argv[1:]
     frames = int(args[0]) if args else 20
-    autocast = torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else contextlib.nullcontext()
-    p = build_sam2_video_predictor("configs/sam2.1/sam2.1_hiera_t.yaml", ckpt_path=None, device="cpu")
+    autocast = torch.autocast(DEVICE.split(":")[0], dtype=torch.bfloat16) if bf16 else contextlib.nullcontext()
+    p = build_sam2_video_predictor("configs/sam2.1/sam2.1_hiera_t.yaml", ckpt_path=None, device=DEVICE)
     seeded.fill_seeded(p, 2024)
     p.eval()
     p.fill_hole_area = 0
@@ -43,8 +60,10 @@ def main():
 
     def timed(name, fn):
         def wrap(*a, **k):
+            synchronize()
             t, c = time.perf_counter(), time.process_time()
             r = fn(*a, **k)
+            synchronize()
             timings[name].append(time.perf_counter() - t)
             cpu_timings[name].append(time.process_time() - c)
             return r
@@ -55,20 +74,22 @@ def main():
     p.sam_mask_decoder.forward = timed("mask decoder", p.sam_mask_decoder.forward)
     p._encode_new_memory = timed("memory encoder", p._encode_new_memory)
     with tempfile.TemporaryDirectory() as d:
+        available = len([f for f in os.listdir(CROSSING) if f.endswith(".jpg")])
         for i in range(frames):
-            os.symlink(os.path.abspath(os.path.join(CROSSING, f"{i % 120 + 1:04d}.jpg")), os.path.join(d, f"{i:05d}.jpg"))
+            os.symlink(os.path.abspath(os.path.join(CROSSING, f"{i % available + 1:04d}.jpg")), os.path.join(d, f"{i:05d}.jpg"))
         state = p.init_state(video_path=d)
         p.add_new_points_or_box(state, frame_idx=0, obj_id=1, box=np.array([205, 151, 222, 201], dtype=np.float32))
         t = time.perf_counter()
         per_frame = []
         with autocast:
             for _ in p.propagate_in_video(state):
+                synchronize()
                 now = time.perf_counter()
                 per_frame.append(now - t)
                 t = now
     full = sorted(per_frame[17:])
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {'bf16 autocast' if bf16 else 'f32'}, "
-          f"CPU capability {torch.backends.cpu.get_cpu_capability()}")
+    where = torch.cuda.get_device_name() if DEVICE.startswith("cuda") else f"CPU capability {torch.backends.cpu.get_cpu_capability()}"
+    print(f"torch {torch.__version__}, {DEVICE}, {torch.get_num_threads()} threads, {'bf16 autocast' if bf16 else 'f32'}, {where}")
     for i, s in enumerate(per_frame):
         print(f"frame {i}: {s:.3f} s")
     if full:
@@ -77,6 +98,11 @@ def main():
         tail = sorted(v[-3:])
         cpu = min(cpu_timings[name][-3:])
         print(f"{name}: median of the last 3 calls {tail[len(tail) // 2]:.3f} s (CPU time: min {cpu:.3f} s)")
+    # frame 0 is the prompted frame (its time includes the first conditioning step)
+    tracked = per_frame[1:]
+    if tracked:
+        print(f"propagate_in_video end to end: {len(tracked)} tracked frames in {sum(tracked):.3f} s, "
+              f"{len(tracked) / sum(tracked):.2f} frames/s")
 
 
 if __name__ == "__main__":
