@@ -387,6 +387,7 @@ impl<'m> Tracker<'m> {
         let mut result = self.result(
             0,
             &filled,
+            0,
             &cand.iou,
             MaskChoice::index(chosen),
             cand.object_score_logit,
@@ -473,8 +474,11 @@ impl<'m> Tracker<'m> {
         let policy = &self.memory_policy;
         self.bank.push_keeping(record, |r| policy.keep(r));
         self.next_frame += 1;
-        let filled = self.filled(&low)?;
-        let mut result = self.result(idx, &filled, &cand.iou, choice, cand.object_score_logit)?;
+        // hole filling and the frame-size mask on the host, from one download of
+        // the chosen mask
+        let fill = self.config.fill_hole_area;
+        let mut result =
+            self.result(idx, &low, fill, &cand.iou, choice, cand.object_score_logit)?;
         lap(&mut times.postprocess)?;
         result.times = times;
         result.memories = sel.memories.iter().map(|&(f, _)| f).collect();
@@ -603,12 +607,13 @@ impl<'m> Tracker<'m> {
         &self,
         frame_idx: usize,
         low_res: &Tensor,
+        fill_hole_area: usize,
         iou: &[f32],
         choice: MaskChoice,
         obj: f32,
     ) -> Result<FrameResult> {
         let (w, h) = self.frame_size.expect("set by init");
-        let mask = logits_to_frame_mask(low_res, w as usize, h as usize, 0)?;
+        let mask = logits_to_frame_mask(low_res, w as usize, h as usize, fill_hole_area)?;
         let present = obj > self.config.min_obj_score_logits;
         let bbox = if present { mask.bbox() } else { None };
         let size = self.model.config().image_size as f64;

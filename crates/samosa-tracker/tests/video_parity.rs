@@ -28,6 +28,20 @@ fn first(fx: &Fixture, key: &str) -> Vec<f32> {
 
 #[test]
 fn sam21_tracker_matches_the_reference_video_predictor() {
+    track_and_compare();
+}
+
+/// The same on candle's ops, the path CUDA and Metal take
+/// (`sam2_nn::kernels::dispatch`), run on CPU: memory attention with its RoPE,
+/// the memory encoder's depthwise convolutions, the memory mask's upsampling on the
+/// device and the rest of the track step off the hand-written kernels.
+#[test]
+fn sam21_tracker_matches_the_reference_video_predictor_on_candle_ops() {
+    use sam2_nn::kernels::{with_backend, Backend};
+    with_backend(Backend::CandleOps, track_and_compare);
+}
+
+fn track_and_compare() {
     let fx = Fixture::load(fixtures_dir().join("video_tiny_crossing12.safetensors"));
     let dev = Device::Cpu;
     let model = Sam2VideoModel::new(
