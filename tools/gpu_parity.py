@@ -13,6 +13,10 @@ crates/samosa-tracker/tests/video_parity.rs:
 
     python3 tools/gpu_parity.py FIXTURE LOGITS_DIR DECISIONS.jsonl [--tol 1e-3] [--json OUT.json] [--report-only]
 
+With the seeded weights the object score logits lie within 1e-5..6e-3 of 0 (frame 3:
++1.6e-5), so the presence check is as tight as the fixture makes it: the table shows
+both scores, a flipped presence with scores within tolerance is a sign of that margin.
+
 Prints one table row per frame and a verdict line `parity: PASS|FAIL (...)`; exits 1
 on a failed check unless --report-only (used for bf16 runs, whose errors are reported
 against the f32 reference but not held to the f32 tolerance). Needs numpy and
@@ -110,7 +114,7 @@ def main():
         rows.append({"frame": t, "mask_rel_err": mask, "memory_rel_err": mem, "pointer_rel_err": ptr,
                      "chosen": int(d["chosen"]), "ref_chosen": ref_chosen, "object_score": obj,
                      "ref_object_score": ref_obj, "box_iou": iou, "failed": [n for n, ok in checks.items() if not ok]})
-        print(f"| {t} | {mask:.2e} | {mem:.2e} | {ptr:.2e} | {d['chosen']} ({ref_chosen}) | {obj:+.3f} ({ref_obj:+.3f}) | {iou:.4f} |")
+        print(f"| {t} | {mask:.2e} | {mem:.2e} | {ptr:.2e} | {d['chosen']} ({ref_chosen}) | {obj:+.3e} ({ref_obj:+.3e}) | {iou:.4f} |")
     worst = max((r["mask_rel_err"] for r in rows), default=float("nan"))
     verdict = "PASS" if not failures else "FAIL"
     print(f"parity: {verdict} ({len(rows)} frames, worst mask logits rel err {worst:.2e}, tolerance {tol:g}"
