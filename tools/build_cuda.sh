@@ -22,8 +22,9 @@
 # their PyTorch (cu130) carry; PTX made by a newer nvcc would not load on that
 # driver, and cudarc 0.19 (candle 0.11's) knows CUDA up to 13.4. Linked
 # dynamically (candle asks cudarc for `dynamic-linking`), the binary needs
-# libcudart.so.13, libcublas(Lt).so.13, libcurand.so.10, libnvrtc.so.13 and the
-# driver's libcuda.so.1 at run time; only a link-time stub of libcuda is made here.
+# libcudart.so.13, libcublas(Lt).so.13, libcurand.so.10 and the driver's
+# libcuda.so.1 at run time (nvrtc is linked as needed: not at all); only a
+# link-time stub of libcuda is made here.
 set -euo pipefail
 
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"

@@ -86,7 +86,7 @@ except Exception:
     pass
 cands += ["/usr/local/cuda/lib64", "/usr/local/cuda/targets/x86_64-linux/lib"]
 dirs = []
-for lib in ["libcudart.so.13", "libcublas.so.13", "libcublasLt.so.13", "libcurand.so.10", "libnvrtc.so.13"]:
+for lib in ["libcudart.so.13", "libcublas.so.13", "libcublasLt.so.13", "libcurand.so.10"]:
     hit = next((c for c in cands if os.path.exists(os.path.join(c, lib))), None)
     if hit is None:
         print(f"gpu_check.sh: {lib} not found in {cands}", file=sys.stderr)
