@@ -35,4 +35,4 @@ pub use sam2_decoder::{AllMasks, PointLabel, Prompts};
 pub use sam2_nn::Precision;
 pub use segment::{SegmentOptions, SegmentResult};
 pub use variant::{checkpoint_info, parse_variant, CheckpointInfo, Variant, CHECKPOINTS};
-pub use video::{FrameCandidates, FrameOutput, Sam2VideoModel, NO_OBJ_SCORE};
+pub use video::{FrameCandidates, FrameOutput, FrameQuery, Sam2VideoModel, NO_OBJ_SCORE};

@@ -74,6 +74,81 @@ impl FrameCandidates {
     }
 }
 
+/// What one frame is decoded from, besides its image features: the reference's
+/// `is_init_cond_frame`, point inputs (and previous mask logits) and the memories
+/// and pointers a policy picked.
+#[derive(Debug, Clone, Copy)]
+pub struct FrameQuery<'a> {
+    /// Model prompts and their number of points as the multimask rule counts them
+    /// (a box counts two); a correction also carries the frame's tracked mask logits
+    /// in [`Prompts::masks`] (`prev_sam_mask_logits`, clamped to ±32).
+    pub prompt: Option<(&'a Prompts, usize)>,
+    /// The frame starts the object: no memory, `no_mem_embed` added (an object's
+    /// first prompted frame). Corrections and tracked frames attend to memories.
+    pub is_init: bool,
+    /// The spatial memories attended to (ignored when `is_init`).
+    pub memories: &'a [SpatialMemory],
+    /// The object pointers attended to (ignored when `is_init`).
+    pub pointers: &'a [ObjectPointer],
+    /// The video length when known (normalizes the pointers' temporal encoding).
+    pub num_frames: Option<usize>,
+    /// Presence gate on the object-score logit (SAM 2.1: 0; SAMURAI, SAMOSA: −1).
+    pub min_obj_score_logits: f32,
+}
+
+impl<'a> FrameQuery<'a> {
+    /// An object's first prompted frame (no memory).
+    pub fn prompted(prompts: &'a Prompts, num_points: usize) -> Self {
+        Self {
+            prompt: Some((prompts, num_points)),
+            is_init: true,
+            memories: &[],
+            pointers: &[],
+            num_frames: None,
+            min_obj_score_logits: 0.0,
+        }
+    }
+
+    /// A tracked frame attending to `memories` and `pointers`.
+    pub fn tracked(memories: &'a [SpatialMemory], pointers: &'a [ObjectPointer]) -> Self {
+        Self {
+            prompt: None,
+            is_init: false,
+            memories,
+            pointers,
+            num_frames: None,
+            min_obj_score_logits: 0.0,
+        }
+    }
+
+    /// A prompt correcting a tracked frame: memory-conditioned, with the clicks and
+    /// the frame's mask logits (as `add_new_points_or_box` on a tracked frame).
+    pub fn corrected(
+        prompts: &'a Prompts,
+        num_points: usize,
+        memories: &'a [SpatialMemory],
+        pointers: &'a [ObjectPointer],
+    ) -> Self {
+        Self {
+            prompt: Some((prompts, num_points)),
+            ..Self::tracked(memories, pointers)
+        }
+    }
+
+    /// With the video length.
+    pub fn with_num_frames(self, num_frames: Option<usize>) -> Self {
+        Self { num_frames, ..self }
+    }
+
+    /// With a presence gate.
+    pub fn with_min_obj_score_logits(self, min_obj_score_logits: f32) -> Self {
+        Self {
+            min_obj_score_logits,
+            ..self
+        }
+    }
+}
+
 /// What a frame leaves behind once its mask is chosen.
 #[derive(Debug, Clone)]
 pub struct FrameOutput {
@@ -174,7 +249,8 @@ impl Sam2VideoModel {
     ///   policy chose them; always multimask (`multimask_output_for_tracking`).
     ///
     /// `num_frames`: the video length when known (normalizes the pointers' temporal
-    /// encoding, as the reference does with the whole video's length).
+    /// encoding, as the reference does with the whole video's length). See
+    /// [`Self::frame_candidates`] for corrections and SAMURAI's presence gate.
     pub fn candidates(
         &self,
         features: &ImageFeatures,
@@ -183,53 +259,41 @@ impl Sam2VideoModel {
         pointers: &[ObjectPointer],
         num_frames: Option<usize>,
     ) -> Result<FrameCandidates> {
-        self.candidates_gated(features, prompt, memories, pointers, num_frames, 0.0)
+        let query = match prompt {
+            Some((p, n)) => FrameQuery::prompted(p, n),
+            None => FrameQuery::tracked(memories, pointers),
+        };
+        self.frame_candidates(features, &query.with_num_frames(num_frames))
     }
 
-    /// [`Self::candidates`] with the object-presence threshold of SAMURAI's
-    /// `min_obj_score_logits` (SAM 2.1: 0).
-    pub fn candidates_gated(
+    /// The candidates of one frame as `query` describes it (`SAM2Base._track_step`
+    /// up to the SAM heads).
+    pub fn frame_candidates(
         &self,
         features: &ImageFeatures,
-        prompt: Option<(&Prompts, usize)>,
-        memories: &[SpatialMemory],
-        pointers: &[ObjectPointer],
-        num_frames: Option<usize>,
-        min_obj_score_logits: f32,
+        query: &FrameQuery,
     ) -> Result<FrameCandidates> {
         with_precision(self.config().precision, || {
-            self.candidates_inner(
-                features,
-                prompt,
-                memories,
-                pointers,
-                num_frames,
-                min_obj_score_logits,
-            )
+            self.candidates_inner(features, query)
         })
     }
 
     fn candidates_inner(
         &self,
         features: &ImageFeatures,
-        prompt: Option<(&Prompts, usize)>,
-        memories: &[SpatialMemory],
-        pointers: &[ObjectPointer],
-        num_frames: Option<usize>,
-        min_obj_score_logits: f32,
+        query: &FrameQuery,
     ) -> Result<FrameCandidates> {
-        let is_init = prompt.is_some();
         let pix = self.memory.condition_on_memory(
             &self.memory_attention,
             &features.vision_features,
             &features.vision_pos_enc,
-            is_init,
-            memories,
-            pointers,
-            num_frames,
+            query.is_init,
+            query.memories,
+            query.pointers,
+            query.num_frames,
         )?;
         let empty = Prompts::default();
-        let (prompts, num_points) = match prompt {
+        let (prompts, num_points) = match query.prompt {
             Some((p, n)) => (p, n),
             None => (&empty, 0),
         };
@@ -249,11 +313,13 @@ impl Sam2VideoModel {
                 prompts.clone()
             };
         let all = self.image.decode(&pix, features, &prompts)?;
-        let multimask = !is_init || num_points <= 1;
+        // `_use_multimask`: at most one click (tracked frames have none), on prompted
+        // and, with `multimask_output_for_tracking` (every SAM 2.1 model), tracked frames
+        let multimask = num_points <= 1;
         let sel = self.image.mask_decoder.select_outputs(&all, multimask)?;
         let object_score_logit = all.object_score_logits.flatten_all()?.to_vec1::<f32>()?[0];
         let mut low_res = sel.masks;
-        if object_score_logit <= min_obj_score_logits {
+        if object_score_logit <= query.min_obj_score_logits {
             low_res = Tensor::full(NO_OBJ_SCORE, low_res.shape(), &dev)?;
         }
         let single_mask_stability = if multimask {
@@ -273,7 +339,7 @@ impl Sam2VideoModel {
             multimask,
             low_res,
             object_score_logit,
-            min_obj_score_logits,
+            min_obj_score_logits: query.min_obj_score_logits,
             single_mask_stability,
             conditioned_feature: pix,
         })

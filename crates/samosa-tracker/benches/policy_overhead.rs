@@ -123,7 +123,7 @@ fn policy_work() {
         let cfg = MethodConfig::preset(preset).unwrap();
         let policy = memory_policy(&cfg, Sam21::new(7, 16, None));
         let mut bank = MemoryBank::with_archive(policy.history_len(), policy.archive_len());
-        bank.prompted = Some(record(0, &out));
+        bank.add_conditioning(record(0, &out));
         for f in 1..300 {
             bank.push_keeping(record(f, &out), |r| policy.keep(r));
         }

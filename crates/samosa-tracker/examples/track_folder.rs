@@ -1,11 +1,14 @@
-//! Tracks one object through a folder of frames and prints a box per frame.
+//! Tracks objects through a folder of frames and prints a box per frame and object.
 //!
 //! ```text
 //! cargo run --release -p samosa-tracker --example track_folder -- \
 //!     weights/sam2.1_hiera_tiny.pt assets/demo/bedroom 75,67,73,135 [PRESET]
 //! ```
 //!
-//! `PRESET`: sam2.1 (default), samurai, samosa, samosa_a, samosa_b.
+//! Several objects: boxes separated by `;` (`'75,67,73,135;300,40,60,120'`), objects 1, 2, ….
+//! `PRESET`: sam2.1 (default), samurai, samosa, samosa_a, samosa_b (per object).
+//! Prompts on later frames: `Tracker::add_prompt`; whole clips forward or backward:
+//! `samosa_tracker::track_clip`.
 
 use anyhow::Context;
 use samosa_frames::{FolderSource, FrameSource};
@@ -16,12 +19,19 @@ fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
     anyhow::ensure!(
         args.len() == 4 || args.len() == 5,
-        "usage: track_folder CHECKPOINT FRAMES_DIR X,Y,W,H [PRESET]"
+        "usage: track_folder CHECKPOINT FRAMES_DIR X,Y,W,H[;X,Y,W,H...] [PRESET]"
     );
     let method = MethodConfig::preset(args.get(4).map_or("sam2.1", String::as_str))?;
     let device = candle_core::Device::Cpu;
     let model = sam2::Sam2VideoModel::from_checkpoint(&args[1], None, &device)?;
-    let first_box: BBox = args[3].parse().map_err(|e| anyhow::anyhow!("box: {e}"))?;
+    let objects = args[3]
+        .split(';')
+        .enumerate()
+        .map(|(k, s)| {
+            let b: BBox = s.parse().map_err(|e| anyhow::anyhow!("box {s}: {e}"))?;
+            Ok((k as u32 + 1, sam2::FramePrompt::from_box(b)))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
 
     let mut frames = FolderSource::open(args[2].as_ref())?;
     let config = TrackerConfig {
@@ -31,18 +41,20 @@ fn main() -> anyhow::Result<()> {
     let mut tracker = Tracker::from_config(&model, config, &method)?;
 
     while let Some(frame) = frames.next_frame()? {
-        let result = if frame.index == 0 {
-            tracker.init(&frame.image, &sam2::FramePrompt::from_box(first_box))
+        let results = if frame.index == 0 {
+            tracker.init_objects(&frame.image, &objects)
         } else {
-            tracker.step(&frame.image)
+            tracker.step_all(&frame.image)
         }
         .with_context(|| frame.name.clone())?;
-        match result.bbox {
-            Some(b) => println!(
-                "{} {b} (object score {:.2})",
-                frame.index, result.object_score_logit
-            ),
-            None => println!("{} absent", frame.index),
+        for r in results {
+            match r.bbox {
+                Some(b) => println!(
+                    "{} object {}: {b} (object score {:.2})",
+                    frame.index, r.object, r.object_score_logit
+                ),
+                None => println!("{} object {}: absent", frame.index, r.object),
+            }
         }
     }
     Ok(())

@@ -1,9 +1,10 @@
-//! What the tracker keeps between frames: the prompted frame's output, the
+//! What the tracker keeps of one object between frames: its conditioning frames
+//! (every frame that received a prompt, as the reference keeps them), the
 //! outputs of the most recent frames, and an archive of older frames that the
 //! memory policy may still pick; no more than the policy can use.
 
 use sam2::FrameOutput;
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 
 /// One processed frame as later frames may need it.
 #[derive(Debug, Clone)]
@@ -16,12 +17,11 @@ pub struct FrameRecord {
     pub motion_score: Option<f32>,
 }
 
-/// The prompted frame, a window of the latest frames and an archive of older
-/// ones, each oldest first.
+/// The conditioning frames, a window of the latest frames and an archive of older
+/// ones, each oldest first (frame indices count frames in processing order).
 #[derive(Debug, Default)]
 pub struct MemoryBank {
-    /// The prompted (conditioning) frame.
-    pub prompted: Option<FrameRecord>,
+    conditioning: BTreeMap<usize, FrameRecord>,
     recent: VecDeque<FrameRecord>,
     archive: VecDeque<FrameRecord>,
     capacity: usize,
@@ -39,7 +39,7 @@ impl MemoryBank {
     /// were accepted by the `keep` test of [`Self::push`].
     pub fn with_archive(capacity: usize, archive_capacity: usize) -> Self {
         Self {
-            prompted: None,
+            conditioning: BTreeMap::new(),
             recent: VecDeque::with_capacity(capacity + 1),
             archive: VecDeque::with_capacity(archive_capacity + 1),
             capacity,
@@ -49,9 +49,34 @@ impl MemoryBank {
 
     /// Drops every frame (a new video).
     pub fn clear(&mut self) {
-        self.prompted = None;
+        self.conditioning.clear();
         self.recent.clear();
         self.archive.clear();
+    }
+
+    /// Adds a conditioning frame (a frame that received a prompt); a tracked
+    /// output of the same frame is dropped (as the reference drops it from its
+    /// non-conditioning outputs).
+    pub fn add_conditioning(&mut self, record: FrameRecord) {
+        let f = record.frame_idx;
+        self.recent.retain(|r| r.frame_idx != f);
+        self.archive.retain(|r| r.frame_idx != f);
+        self.conditioning.insert(f, record);
+    }
+
+    /// The conditioning frames, in frame order.
+    pub fn conditioning(&self) -> impl DoubleEndedIterator<Item = &FrameRecord> {
+        self.conditioning.values()
+    }
+
+    /// Whether `frame_idx` is a conditioning frame.
+    pub fn is_conditioning(&self, frame_idx: usize) -> bool {
+        self.conditioning.contains_key(&frame_idx)
+    }
+
+    /// The first conditioning frame (the prompted one of a single-prompt run).
+    pub fn prompted(&self) -> Option<&FrameRecord> {
+        self.conditioning.values().next()
     }
 
     /// Adds the latest frame; a frame leaving the window goes to the archive when
@@ -77,29 +102,27 @@ impl MemoryBank {
         self.push_keeping(record, |_| false);
     }
 
-    /// Recent (non-prompted) frames, oldest first.
+    /// Recent (non-conditioning) frames, oldest first.
     pub fn recent(&self) -> impl DoubleEndedIterator<Item = &FrameRecord> + ExactSizeIterator {
         self.recent.iter()
     }
 
-    /// Every stored frame but the prompted one (archive, then recent), oldest first.
+    /// Every stored frame but the conditioning ones (archive, then recent), oldest first.
     pub fn unprompted(&self) -> impl DoubleEndedIterator<Item = &FrameRecord> {
         self.archive.iter().chain(self.recent.iter())
     }
 
     /// The record of `frame_idx`, wherever it is stored.
     pub fn get(&self, frame_idx: usize) -> Option<&FrameRecord> {
-        if let Some(p) = &self.prompted {
-            if p.frame_idx == frame_idx {
-                return Some(p);
-            }
+        if let Some(p) = self.conditioning.get(&frame_idx) {
+            return Some(p);
         }
         self.unprompted().rev().find(|r| r.frame_idx == frame_idx)
     }
 
-    /// Frames stored, the prompted one included.
+    /// Frames stored, the conditioning ones included.
     pub fn len(&self) -> usize {
-        self.recent.len() + self.archive.len() + usize::from(self.prompted.is_some())
+        self.recent.len() + self.archive.len() + self.conditioning.len()
     }
 
     /// Whether no frame is stored.
@@ -113,7 +136,7 @@ impl MemoryBank {
     pub fn tensor_bytes(&self) -> usize {
         let mut seen = std::collections::HashSet::new();
         let mut bytes = 0;
-        for r in self.prompted.iter().chain(self.unprompted()) {
+        for r in self.conditioning().chain(self.unprompted()) {
             let o = &r.output;
             for t in [
                 &o.memory_features,

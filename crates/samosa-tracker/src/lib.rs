@@ -1,5 +1,7 @@
-//! A streaming single-object tracker on SAM 2.1: `init(frame, box)`, then
-//! `step(frame)` once per frame, in bounded memory.
+//! A streaming tracker on SAM 2.1: `init(frame, box)`, then `step(frame)` once
+//! per frame, in bounded memory; several objects with `init_objects`/`step_all`,
+//! prompts on any frame with `add_prompt`, whole clips forward or backward with
+//! [`track_clip`].
 //!
 //! The tracker runs the model; two small policies make the decisions the methods
 //! differ in (see `src/policy/`): which candidate mask a frame keeps (`MaskPolicy`) and
@@ -29,7 +31,9 @@ mod bank;
 mod config;
 mod features;
 mod methods;
+mod offline;
 mod policy;
+mod prompts;
 mod replay;
 mod selection;
 mod stream;
@@ -44,10 +48,12 @@ pub use config::{
 };
 pub use features::{binary_masks, pooled_features, pooled_features_with};
 pub use methods::{mask_policy, memory_policy, samosa_mask};
+pub use offline::{propagation_order, track_clip};
 pub use policy::{
     argmax, frame_scores, CandidateView, MaskChoice, MaskPolicy, MemoryPolicy, MemorySelection,
     PolicyResult, Sam21, SamosaMask, SamuraiMask, TambMemory,
 };
+pub use prompts::{parse_prompts, PromptSpec, PromptsError, MAX_OBJECT_ID};
 pub use replay::{Decision, Replay, ReplayError};
 pub use selection::{
     build_predictor, choose_guided, motion_scores, selection_scores, Guidance, MotionGuide,
@@ -58,5 +64,5 @@ pub use stream::{
 };
 pub use tracker::{
     candidate_boxes, candidate_geometry, output_box, with_center_click, CandidateGeometry,
-    FrameResult, Result, StepTimes, Tracker, TrackerConfig, TrackerError,
+    FrameResult, ObjectId, ObjectPolicies, Result, StepTimes, Tracker, TrackerConfig, TrackerError,
 };

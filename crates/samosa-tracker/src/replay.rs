@@ -213,7 +213,8 @@ impl Replay {
                 0
             };
             self.mask_policy.on_prompt(&view, chosen)?;
-            self.bank.prompted = Some(self.record(0, &f.iou, chosen, f.obj, None));
+            self.bank
+                .add_conditioning(self.record(0, &f.iou, chosen, f.obj, None));
             (MaskChoice::index(chosen), Vec::new())
         } else {
             let sel = self.memory_policy.select(f.frame, &self.bank);
@@ -240,7 +241,7 @@ impl Replay {
             None
         };
         self.next += 1;
-        let out = output_box(&self.output, f.frame, mask_box, self.prompt_box);
+        let out = output_box(&self.output, f.frame == 0, mask_box, self.prompt_box);
         Ok(Decision::new(f.frame, &choice, memories, present, out))
     }
 

@@ -9,8 +9,9 @@ use candle_core::{Device, Tensor};
 use image::RgbImage;
 use sam2::preprocess_frame;
 use sam2::{fill_holes, logits_to_frame_mask, resize_bilinear, FrameMask};
-use sam2::{FramePrompt, PointLabel, PromptPoint, Sam2Error, Sam2VideoModel};
+use sam2::{FramePrompt, FrameQuery, PointLabel, PromptPoint, Sam2Error, Sam2VideoModel};
 use samosa_geometry::{mask_to_box, BBox};
+use std::collections::BTreeMap;
 use std::time::Instant;
 
 /// What can go wrong tracking.
@@ -25,6 +26,47 @@ pub enum TrackerError {
     /// `step` before `init`.
     #[error("step() called before init()")]
     NotInitialized,
+    /// `init_objects` without an object.
+    #[error("no object to track: give at least one prompt")]
+    NoObjects,
+    /// Two objects with one id.
+    #[error("object {0} is given twice")]
+    DuplicateObject(ObjectId),
+    /// An object the tracker does not hold.
+    #[error("no object {0} is tracked")]
+    UnknownObject(ObjectId),
+    /// Two prompts for one object on one frame.
+    #[error("object {object} already has a prompt on frame {frame}")]
+    PromptedTwice {
+        /// The object.
+        object: ObjectId,
+        /// The frame.
+        frame: usize,
+    },
+    /// A prompt for a frame already tracked.
+    #[error("frame {frame} was already tracked (the next frame is {next}); a streaming tracker takes prompts for the next frame or later")]
+    PastFrame {
+        /// The prompt's frame.
+        frame: usize,
+        /// The next frame to be tracked.
+        next: usize,
+    },
+    /// A prompt on a frame the clip does not have.
+    #[error("the prompt for object {object} is on frame {frame}, but the clip has {num_frames} frames (frames count from 0)")]
+    PromptFrame {
+        /// The prompt's frame.
+        frame: usize,
+        /// Its object.
+        object: ObjectId,
+        /// Frames in the clip.
+        num_frames: usize,
+    },
+    /// `step` with several objects.
+    #[error("the tracker holds {0} objects: step_all() returns each one's result")]
+    SeveralObjects(usize),
+    /// A second object on a tracker built with one object's policies.
+    #[error("this tracker was built with one object's policies (Tracker::new); build it with Tracker::from_config or Tracker::with_policies to track several objects")]
+    OnePolicySet,
     /// The motion predictor's weights cannot be used.
     #[error("motion predictor: {0}")]
     MotionWeights(#[from] samosa_mp::WeightsError),
@@ -87,15 +129,20 @@ impl Default for TrackerConfig {
     }
 }
 
-/// What one frame gave.
+/// What one frame gave for one object.
 #[derive(Debug, Clone)]
 pub struct FrameResult {
+    /// The object (1 in a one-object run).
+    pub object: ObjectId,
     /// 0-based index of the frame since `init`.
     pub frame_idx: usize,
     /// The object's box in frame pixels; `None` when judged absent or the mask is empty.
     pub bbox: Option<BBox>,
     /// The mask at frame size.
     pub mask: FrameMask,
+    /// The low-res mask logits it was made from, `[256, 256]` (absent objects:
+    /// [`sam2::NO_OBJ_SCORE`]; for overlap decisions and parity checks).
+    pub low_res: Tensor,
     /// Predicted IoU of each candidate and which one was kept.
     pub candidate_iou: Vec<f32>,
     /// Index of the kept candidate.
@@ -152,17 +199,46 @@ impl StepTimes {
     }
 }
 
-/// A streaming SAM 2.1 tracker for one object: [`Tracker::init`] on the prompted frame, then [`Tracker::step`] per frame. The model is borrowed; the policies decide.
-pub struct Tracker<'m> {
-    model: &'m Sam2VideoModel,
-    config: TrackerConfig,
+/// Identifies an object of a run (the reference's `obj_id`; a one-object run uses 1).
+pub type ObjectId = u32;
+
+/// The policies of one object: which mask it keeps, which memories it attends to.
+pub type ObjectPolicies<'m> = (Box<dyn MaskPolicy + 'm>, Box<dyn MemoryPolicy + 'm>);
+
+type PolicyFactory<'m> = Box<dyn FnMut() -> Result<ObjectPolicies<'m>> + 'm>;
+
+/// One object's own state: its policies (MP history, EDRM prototype, SAMURAI's
+/// filter live there), its memories and pointers.
+struct ObjectTrack<'m> {
+    id: ObjectId,
     mask_policy: Box<dyn MaskPolicy + 'm>,
     memory_policy: Box<dyn MemoryPolicy + 'm>,
     bank: MemoryBank,
+    /// The frame of the object's first prompt and that prompt's box.
+    first_prompt: (usize, Option<BBox>),
+    /// Results of conditioning frames computed ahead ([`Tracker::add_prompt_on`]),
+    /// handed out when their frame is stepped.
+    ahead: BTreeMap<usize, FrameResult>,
+}
+
+/// A streaming SAM 2.1 tracker of one or several objects: [`Tracker::init`] (or
+/// [`Tracker::init_objects`]) on the first frame, then [`Tracker::step`] (or
+/// [`Tracker::step_all`]) per frame. Objects are added, corrected or removed on any
+/// frame ([`Tracker::add_prompt`], [`Tracker::remove_object`]); each object has its
+/// own memories and method state, the image encoder runs once per frame for all.
+/// The model is borrowed; the policies decide.
+pub struct Tracker<'m> {
+    model: &'m Sam2VideoModel,
+    config: TrackerConfig,
+    factory: PolicyFactory<'m>,
+    /// Policies of removed objects, reset, for the next new object.
+    spare: Vec<ObjectPolicies<'m>>,
+    objects: Vec<ObjectTrack<'m>>,
+    pending: BTreeMap<usize, Vec<(ObjectId, FramePrompt)>>,
     next_frame: usize,
     frame_size: Option<(u32, u32)>,
-    prompt_box: Option<BBox>,
     device: Device,
+    empty_bank: MemoryBank,
 }
 
 /// Boxes of each candidate's low-res mask `[1, M, 256, 256]` upsampled (bilinear) to
@@ -260,15 +336,15 @@ pub fn with_center_click(prompt: &FramePrompt) -> FramePrompt {
     }
 }
 
-/// The box a result file gets: on the prompted frame the given box or the
-/// mask's, as configured; in the configured convention.
+/// The box a result file gets: on an object's first prompted frame the given box
+/// or the mask's, as configured; in the configured convention.
 pub fn output_box(
     output: &OutputConfig,
-    frame_idx: usize,
+    on_first_prompt: bool,
     mask_box: Option<BBox>,
     prompt_box: Option<BBox>,
 ) -> Option<BBox> {
-    if frame_idx == 0 && output.first_frame_box == FirstFrameBox::Prompt {
+    if on_first_prompt && output.first_frame_box == FirstFrameBox::Prompt {
         if let Some(p) = prompt_box {
             return Some(p);
         }
@@ -276,27 +352,49 @@ pub fn output_box(
     mask_box.and_then(|b| output.box_convention.convert(b))
 }
 
+/// What one frame's processing shares across its objects.
+struct FrameCtx<'a> {
+    model: &'a Sam2VideoModel,
+    config: &'a TrackerConfig,
+    size: (u32, u32),
+    device: &'a Device,
+}
+
 impl<'m> Tracker<'m> {
-    /// A tracker running `model` with the given policies (see [`Tracker::from_config`] for the methods' own).
+    /// A tracker of one object running `model` with the given policies (see
+    /// [`Tracker::from_config`] for the methods' own, and [`Tracker::with_policies`]
+    /// to track several objects with your own).
     pub fn new(
         model: &'m Sam2VideoModel,
         config: TrackerConfig,
         mask_policy: Box<dyn MaskPolicy + 'm>,
         memory_policy: Box<dyn MemoryPolicy + 'm>,
     ) -> Self {
-        let bank =
-            MemoryBank::with_archive(memory_policy.history_len(), memory_policy.archive_len());
+        let mut once = Some((mask_policy, memory_policy));
+        Self::with_policies(model, config, move || {
+            once.take().ok_or(TrackerError::OnePolicySet)
+        })
+    }
+
+    /// A tracker whose every object gets the policies `policies` makes (called
+    /// once per object; the policies of a removed object are reused).
+    pub fn with_policies(
+        model: &'m Sam2VideoModel,
+        config: TrackerConfig,
+        policies: impl FnMut() -> Result<ObjectPolicies<'m>> + 'm,
+    ) -> Self {
         let device = model.image.no_mem_embed.device().clone();
         Self {
             model,
             config,
-            mask_policy,
-            memory_policy,
-            bank,
+            factory: Box::new(policies),
+            spare: Vec::new(),
+            objects: Vec::new(),
+            pending: BTreeMap::new(),
             next_frame: 0,
             frame_size: None,
-            prompt_box: None,
             device,
+            empty_bank: MemoryBank::default(),
         }
     }
 
@@ -311,7 +409,8 @@ impl<'m> Tracker<'m> {
     }
 
     /// The tracker of a method configuration (`sam2.1`, `samurai`, `samosa` and
-    /// its presets and switches; see [`MethodConfig`]).
+    /// its presets and switches; see [`MethodConfig`]); every object runs the
+    /// method with its own state.
     pub fn from_config(
         model: &'m Sam2VideoModel,
         config: TrackerConfig,
@@ -327,9 +426,21 @@ impl<'m> Tracker<'m> {
             ..config
         };
         let large = model.config().variant == Some(sam2::Variant::Large);
-        let mask = methods::mask_policy(method, large)?;
-        let memory = methods::memory_policy(method, sam21);
-        Ok(Self::new(model, config, mask, memory))
+        let method = method.clone();
+        let make = move || -> Result<ObjectPolicies<'m>> {
+            Ok((
+                methods::mask_policy(&method, large)?,
+                methods::memory_policy(&method, sam21.clone()),
+            ))
+        };
+        // the method's weights are read now, so that a bad file fails here
+        let mut first = Some(make()?);
+        Ok(Self::with_policies(model, config, move || {
+            match first.take() {
+                Some(p) => Ok(p),
+                None => make(),
+            }
+        }))
     }
 
     /// Records what the policies read on each frame into
@@ -338,91 +449,382 @@ impl<'m> Tracker<'m> {
         self.config.record_stream = on;
     }
 
-    /// The memories stored so far.
+    /// The memories of the first object (an empty bank before `init`).
     pub fn bank(&self) -> &MemoryBank {
-        &self.bank
+        self.objects.first().map_or(&self.empty_bank, |o| &o.bank)
     }
 
-    /// Starts (or restarts) tracking: `frame` is frame 0, prompted with `prompt` in
-    /// its pixels. All state of a previous video is dropped.
+    /// The memories of object `id`.
+    pub fn bank_of(&self, id: ObjectId) -> Option<&MemoryBank> {
+        self.objects.iter().find(|o| o.id == id).map(|o| &o.bank)
+    }
+
+    /// The objects tracked, in the order they were added.
+    pub fn objects(&self) -> Vec<ObjectId> {
+        self.objects.iter().map(|o| o.id).collect()
+    }
+
+    /// The index the next [`Tracker::step`] gives its frame.
+    pub fn next_frame(&self) -> usize {
+        self.next_frame
+    }
+
+    /// Starts (or restarts) tracking one object (id 1): `frame` is frame 0,
+    /// prompted with `prompt` in its pixels. All state of a previous video is dropped.
     pub fn init(&mut self, frame: &RgbImage, prompt: &FramePrompt) -> Result<FrameResult> {
+        let mut results = self.init_objects(frame, &[(1, prompt.clone())])?;
+        Ok(results.remove(0))
+    }
+
+    /// Starts (or restarts) tracking: `frame` is frame 0 and each `(id, prompt)`
+    /// starts an object on it. All state of a previous video is dropped. One
+    /// result per object, in the given order.
+    pub fn init_objects(
+        &mut self,
+        frame: &RgbImage,
+        objects: &[(ObjectId, FramePrompt)],
+    ) -> Result<Vec<FrameResult>> {
+        if objects.is_empty() {
+            return Err(TrackerError::NoObjects);
+        }
         let (w, h) = frame.dimensions();
+        for (k, (id, prompt)) in objects.iter().enumerate() {
+            if objects[..k].iter().any(|(other, _)| other == id) {
+                return Err(TrackerError::DuplicateObject(*id));
+            }
+            prompt.validate(w, h)?;
+        }
+        self.start_video(w, h);
+        let feats = self.encode(frame)?;
+        let mut results = Vec::with_capacity(objects.len());
+        for (id, prompt) in objects {
+            results.push(self.start_object(*id, 0, &feats, prompt)?);
+        }
+        self.next_frame = 1;
+        Ok(results)
+    }
+
+    /// Starts a new video of `width × height` frames with no object yet: all
+    /// state of a previous video is dropped; objects then come with
+    /// [`Tracker::add_prompt_on`] or [`Tracker::add_prompt`] before the first
+    /// [`Tracker::step_all`] (frame 0).
+    pub fn start_video(&mut self, width: u32, height: u32) {
+        for o in std::mem::take(&mut self.objects) {
+            self.recycle(o);
+        }
+        self.pending.clear();
+        self.frame_size = Some((width, height));
+        self.next_frame = 0;
+    }
+
+    /// Gives object `object` a prompt on frame `frame_index` (the next frame or a
+    /// later one; frames count from `init`'s 0), applied when [`Tracker::step_all`]
+    /// reaches it: a new object starts there (SAM 2.1's conditioning frame, no
+    /// memory); a tracked one is corrected there (the frame is tracked, then
+    /// decoded again with the prompt and its tracked mask logits, as the reference
+    /// corrects a tracked frame, and kept as a conditioning frame; the method's
+    /// state restarts from the corrected mask).
+    pub fn add_prompt(
+        &mut self,
+        frame_index: usize,
+        object: ObjectId,
+        prompt: FramePrompt,
+    ) -> Result<()> {
+        let (w, h) = self.frame_size.ok_or(TrackerError::NotInitialized)?;
+        if frame_index < self.next_frame {
+            return Err(TrackerError::PastFrame {
+                frame: frame_index,
+                next: self.next_frame,
+            });
+        }
         prompt.validate(w, h)?;
+        let ahead = self
+            .objects
+            .iter()
+            .any(|o| o.id == object && o.ahead.contains_key(&frame_index));
+        let queued = self
+            .pending
+            .get(&frame_index)
+            .is_some_and(|v| v.iter().any(|(id, _)| *id == object));
+        if ahead || queued {
+            return Err(TrackerError::PromptedTwice {
+                object,
+                frame: frame_index,
+            });
+        }
+        self.pending
+            .entry(frame_index)
+            .or_default()
+            .push((object, prompt));
+        Ok(())
+    }
+
+    /// Starts object `object` on the future frame `frame_index` (its pixels
+    /// `frame`) now, so that every frame tracked before it already attends to it,
+    /// as the reference's conditioning frames do when prompts are given before
+    /// propagating (offline runs). The object must not be tracked yet on that
+    /// frame; for an object that is new, it is tracked on the frames before too.
+    pub fn add_prompt_on(
+        &mut self,
+        frame_index: usize,
+        frame: &RgbImage,
+        object: ObjectId,
+        prompt: &FramePrompt,
+    ) -> Result<FrameResult> {
+        let (w, h) = self.frame_size.ok_or(TrackerError::NotInitialized)?;
+        if frame_index < self.next_frame {
+            return Err(TrackerError::PastFrame {
+                frame: frame_index,
+                next: self.next_frame,
+            });
+        }
+        self.check_size(frame_index, frame, (w, h))?;
+        prompt.validate(w, h)?;
+        let queued = self
+            .pending
+            .get(&frame_index)
+            .is_some_and(|v| v.iter().any(|(id, _)| *id == object));
+        let ahead = self
+            .objects
+            .iter()
+            .any(|o| o.id == object && o.ahead.contains_key(&frame_index));
+        if queued || ahead {
+            return Err(TrackerError::PromptedTwice {
+                object,
+                frame: frame_index,
+            });
+        }
+        let feats = self.encode(frame)?;
+        let result = self.start_object(object, frame_index, &feats, prompt)?;
+        let o = self
+            .objects
+            .iter_mut()
+            .find(|o| o.id == object)
+            .expect("started");
+        o.ahead.insert(frame_index, result.clone());
+        Ok(result)
+    }
+
+    /// Stops tracking object `id` and drops its memories; the other objects are
+    /// not affected.
+    pub fn remove_object(&mut self, id: ObjectId) -> Result<()> {
+        let k = self
+            .objects
+            .iter()
+            .position(|o| o.id == id)
+            .ok_or(TrackerError::UnknownObject(id))?;
+        let o = self.objects.remove(k);
+        self.recycle(o);
+        for prompts in self.pending.values_mut() {
+            prompts.retain(|(obj, _)| *obj != id);
+        }
+        Ok(())
+    }
+
+    /// Tracks the one object into the next frame (see [`Tracker::step_all`] for
+    /// several).
+    pub fn step(&mut self, frame: &RgbImage) -> Result<FrameResult> {
+        let starting = self.pending.get(&self.next_frame).map_or(0, |v| {
+            v.iter()
+                .filter(|(id, _)| !self.objects.iter().any(|o| o.id == *id))
+                .count()
+        });
+        let n = self.objects.len() + starting;
+        if n > 1 {
+            return Err(TrackerError::SeveralObjects(n));
+        }
+        let mut results = self.step_all(frame)?;
+        results.pop().ok_or(TrackerError::NotInitialized)
+    }
+
+    /// Tracks every object into the next frame, applying the prompts given for
+    /// it: one result per object (the objects in the order they were added, new
+    /// ones last). The image encoder runs once; its time is in every result.
+    pub fn step_all(&mut self, frame: &RgbImage) -> Result<Vec<FrameResult>> {
+        let first = self.frame_size.ok_or(TrackerError::NotInitialized)?;
+        let idx = self.next_frame;
+        self.check_size(idx, frame, first)?;
+        let size = self.model.config().image_size;
+        let mut shared = StepTimes::default();
+        let clock = Instant::now();
+        let input = preprocess_frame(frame, size, &self.device)?;
+        shared.preprocess = clock.elapsed().as_secs_f64();
+        let clock = Instant::now();
+        let feats = self.model.image.encode_image(&input)?;
+        shared.image_encoder = clock.elapsed().as_secs_f64();
+        let prompts = self.pending.remove(&idx).unwrap_or_default();
+        let ctx = FrameCtx {
+            model: self.model,
+            config: &self.config,
+            size: first,
+            device: &self.device,
+        };
+        let mut results = Vec::with_capacity(self.objects.len() + prompts.len());
+        for o in &mut self.objects {
+            if let Some(r) = o.ahead.remove(&idx) {
+                results.push(r);
+                continue;
+            }
+            let correction = prompts.iter().find(|(id, _)| *id == o.id).map(|(_, p)| p);
+            let mut r = o.track(&ctx, idx, &feats, correction)?;
+            r.times.preprocess = shared.preprocess;
+            r.times.image_encoder = shared.image_encoder;
+            results.push(r);
+        }
+        for (id, prompt) in &prompts {
+            if !self.objects.iter().any(|o| o.id == *id) {
+                let mut r = self.start_object(*id, idx, &feats, prompt)?;
+                r.times.preprocess = shared.preprocess;
+                r.times.image_encoder = shared.image_encoder;
+                results.push(r);
+            }
+        }
+        self.next_frame += 1;
+        Ok(results)
+    }
+
+    fn check_size(&self, idx: usize, frame: &RgbImage, first: (u32, u32)) -> Result<()> {
+        let (w, h) = frame.dimensions();
+        if (w, h) != first {
+            return Err(TrackerError::FrameSize {
+                frame: idx,
+                width: w,
+                height: h,
+                first_width: first.0,
+                first_height: first.1,
+            });
+        }
+        Ok(())
+    }
+
+    fn encode(&self, frame: &RgbImage) -> Result<sam2::ImageFeatures> {
+        let size = self.model.config().image_size;
+        Ok(self
+            .model
+            .image
+            .encode_image(&preprocess_frame(frame, size, &self.device)?)?)
+    }
+
+    fn recycle(&mut self, o: ObjectTrack<'m>) {
+        let mut mask = o.mask_policy;
+        mask.reset();
+        self.spare.push((mask, o.memory_policy));
+    }
+
+    /// Object `id`'s conditioning frame `idx` from `prompt` alone (no memory): a
+    /// new object, or a tracked one on a frame it has not been tracked on yet.
+    fn start_object(
+        &mut self,
+        id: ObjectId,
+        idx: usize,
+        feats: &sam2::ImageFeatures,
+        prompt: &FramePrompt,
+    ) -> Result<FrameResult> {
         let prompt = if self.config.center_click {
             with_center_click(prompt)
         } else {
             prompt.clone()
         };
-        self.bank.clear();
-        self.mask_policy.reset();
-        self.frame_size = Some((w, h));
-        self.prompt_box = prompt.bbox;
-        let size = self.model.config().image_size;
-        let feats = self
-            .model
-            .image
-            .encode_image(&preprocess_frame(frame, size, &self.device)?)?;
-        let prompts = prompt.to_model_prompts(w, h, size, &self.device)?;
-        let cand = self.model.candidates_gated(
-            &feats,
-            Some((&prompts, prompt.num_points())),
-            &[],
-            &[],
-            self.config.num_frames,
-            self.config.min_obj_score_logits,
-        )?;
+        if !self.objects.iter().any(|o| o.id == id) {
+            let (mask_policy, memory_policy) = match self.spare.pop() {
+                Some(p) => p,
+                None => (self.factory)()?,
+            };
+            let bank =
+                MemoryBank::with_archive(memory_policy.history_len(), memory_policy.archive_len());
+            self.objects.push(ObjectTrack {
+                id,
+                mask_policy,
+                memory_policy,
+                bank,
+                first_prompt: (idx, prompt.bbox),
+                ahead: BTreeMap::new(),
+            });
+        }
+        let ctx = FrameCtx {
+            model: self.model,
+            config: &self.config,
+            size: self.frame_size.expect("set by init"),
+            device: &self.device,
+        };
+        let o = self.objects.iter_mut().find(|o| o.id == id).expect("added");
+        o.start(&ctx, idx, feats, &prompt)
+    }
+}
+
+impl ObjectTrack<'_> {
+    /// A conditioning frame from the prompt alone (`is_init_cond_frame`).
+    fn start(
+        &mut self,
+        ctx: &FrameCtx,
+        idx: usize,
+        feats: &sam2::ImageFeatures,
+        prompt: &FramePrompt,
+    ) -> Result<FrameResult> {
+        let size = ctx.model.config().image_size;
+        let (w, h) = ctx.size;
+        let prompts = prompt.to_model_prompts(w, h, size, ctx.device)?;
+        let query = FrameQuery::prompted(&prompts, prompt.num_points())
+            .with_num_frames(ctx.config.num_frames)
+            .with_min_obj_score_logits(ctx.config.min_obj_score_logits);
+        let cand = ctx.model.frame_candidates(feats, &query)?;
         let chosen = if cand.multimask { cand.argmax_iou() } else { 0 };
-        let geometry = self.geometry(&cand)?;
-        // the reference encodes the prompted frame's memory from its output mask,
+        self.keep_prompted(ctx, idx, feats, &cand, chosen, Vec::new())
+    }
+
+    /// Stores a prompted frame's chosen candidate as a conditioning frame and
+    /// restarts the method's state from it.
+    fn keep_prompted(
+        &mut self,
+        ctx: &FrameCtx,
+        idx: usize,
+        feats: &sam2::ImageFeatures,
+        cand: &sam2::FrameCandidates,
+        chosen: usize,
+        memories: Vec<usize>,
+    ) -> Result<FrameResult> {
+        let geometry = ctx.geometry(cand, self.mask_policy.as_ref())?;
+        // the reference encodes a prompted frame's memory from its output mask,
         // which has had its holes filled
         let chosen_low = cand.low_res.narrow(1, chosen, 1)?.squeeze(1)?.squeeze(0)?;
-        let filled = self.filled(&chosen_low)?;
-        let output = self
-            .model
-            .commit(&feats, &cand, chosen, true, Some(&filled))?;
-        let record = self.record(0, output, None)?;
+        let filled = ctx.filled(&chosen_low)?;
+        let output = ctx.model.commit(feats, cand, chosen, true, Some(&filled))?;
+        self.bank.add_conditioning(FrameRecord {
+            frame_idx: idx,
+            output,
+            motion_score: None,
+        });
         self.mask_policy
-            .on_prompt(&view(0, &cand, &geometry), chosen)?;
-        let mut result = self.result(
-            0,
+            .on_prompt(&view(idx, cand, &geometry), chosen)?;
+        let mut result = ctx.result(
+            self,
+            idx,
             &filled,
             &cand.iou,
             MaskChoice::index(chosen),
             cand.object_score_logit,
         )?;
-        if self.config.record_stream {
-            result.stream = Some(self.stream_frame(0, &cand, &geometry)?);
+        result.memories = memories;
+        if ctx.config.record_stream {
+            result.stream = Some(ctx.stream_frame(idx, cand, &geometry)?);
         }
-        self.bank.prompted = Some(record);
-        self.next_frame = 1;
         Ok(result)
     }
 
-    /// Tracks the object into the next frame.
-    pub fn step(&mut self, frame: &RgbImage) -> Result<FrameResult> {
-        let (first_w, first_h) = self.frame_size.ok_or(TrackerError::NotInitialized)?;
-        let (w, h) = frame.dimensions();
-        let idx = self.next_frame;
-        if (w, h) != (first_w, first_h) {
-            return Err(TrackerError::FrameSize {
-                frame: idx,
-                width: w,
-                height: h,
-                first_width: first_w,
-                first_height: first_h,
-            });
-        }
-        let size = self.model.config().image_size;
+    /// Tracks the object into frame `idx`, then applies `correction` if given.
+    fn track(
+        &mut self,
+        ctx: &FrameCtx,
+        idx: usize,
+        feats: &sam2::ImageFeatures,
+        correction: Option<&FramePrompt>,
+    ) -> Result<FrameResult> {
         let mut times = StepTimes::default();
         let mut clock = Instant::now();
         let mut lap = |slot: &mut f64| {
             *slot = clock.elapsed().as_secs_f64();
             clock = Instant::now();
         };
-        let input = preprocess_frame(frame, size, &self.device)?;
-        lap(&mut times.preprocess);
-        let feats = self.model.image.encode_image(&input)?;
-        lap(&mut times.image_encoder);
         let sel = self.memory_policy.select(idx, &self.bank);
         let mut memories = Vec::with_capacity(sel.memories.len());
         for &(f, t_pos) in &sel.memories {
@@ -439,44 +841,83 @@ impl<'m> Tracker<'m> {
                     .map(|r| r.output.pointer(idx as i64 - f as i64))
             })
             .collect();
-        let cand = self.model.candidates_gated(
-            &feats,
-            None,
-            &memories,
-            &pointers,
-            self.config.num_frames,
-            self.config.min_obj_score_logits,
-        )?;
+        let query = FrameQuery::tracked(&memories, &pointers)
+            .with_num_frames(ctx.config.num_frames)
+            .with_min_obj_score_logits(ctx.config.min_obj_score_logits);
+        let cand = ctx.model.frame_candidates(feats, &query)?;
         lap(&mut times.memory_attention_and_decoder);
-        let geometry = self.geometry(&cand)?;
+        let geometry = ctx.geometry(&cand, self.mask_policy.as_ref())?;
         let mut choice = self
             .mask_policy
             .choose(&view(idx, &cand, &geometry), &self.bank)?;
         choice.index = choice.index.min(cand.iou.len() - 1);
-        let stream = if self.config.record_stream {
-            Some(self.stream_frame(idx, &cand, &geometry)?)
+        let attended: Vec<usize> = sel.memories.iter().map(|&(f, _)| f).collect();
+        if let Some(prompt) = correction {
+            // `add_new_points_or_box` on a tracked frame: the clicks and the frame's
+            // mask logits (clamped to ±32) through the SAM heads, memory-conditioned
+            let tracked = cand
+                .low_res
+                .narrow(1, choice.index, 1)?
+                .squeeze(1)?
+                .squeeze(0)?;
+            let prev = ctx.filled(&tracked)?.clamp(-32f32, 32f32)?;
+            let (w, h) = ctx.size;
+            let size = ctx.model.config().image_size;
+            let prompt = if ctx.config.center_click {
+                with_center_click(prompt)
+            } else {
+                prompt.clone()
+            };
+            let mut prompts = prompt.to_model_prompts(w, h, size, ctx.device)?;
+            prompts.masks = Some(prev.unsqueeze(0)?.unsqueeze(0)?);
+            let query = FrameQuery::corrected(&prompts, prompt.num_points(), &memories, &pointers)
+                .with_num_frames(ctx.config.num_frames)
+                .with_min_obj_score_logits(ctx.config.min_obj_score_logits);
+            let corrected = ctx.model.frame_candidates(feats, &query)?;
+            let chosen = if corrected.multimask {
+                corrected.argmax_iou()
+            } else {
+                0
+            };
+            let mut r = self.keep_prompted(ctx, idx, feats, &corrected, chosen, attended)?;
+            lap(&mut times.memory_encoder);
+            r.times = times;
+            return Ok(r);
+        }
+        let stream = if ctx.config.record_stream {
+            Some(ctx.stream_frame(idx, &cand, &geometry)?)
         } else {
             None
         };
         lap(&mut times.policy);
-        let output = self
-            .model
-            .commit(&feats, &cand, choice.index, false, None)?;
+        let output = ctx.model.commit(feats, &cand, choice.index, false, None)?;
         lap(&mut times.memory_encoder);
         let low = output.low_res.clone();
-        let record = self.record(idx, output, choice.motion_score)?;
+        let record = FrameRecord {
+            frame_idx: idx,
+            output,
+            motion_score: choice.motion_score,
+        };
         let policy = &self.memory_policy;
         self.bank.push_keeping(record, |r| policy.keep(r));
-        self.next_frame += 1;
-        let filled = self.filled(&low)?;
-        let mut result = self.result(idx, &filled, &cand.iou, choice, cand.object_score_logit)?;
+        let filled = ctx.filled(&low)?;
+        let mut result = ctx.result(
+            self,
+            idx,
+            &filled,
+            &cand.iou,
+            choice,
+            cand.object_score_logit,
+        )?;
         lap(&mut times.postprocess);
         result.times = times;
-        result.memories = sel.memories.iter().map(|&(f, _)| f).collect();
+        result.memories = attended;
         result.stream = stream;
         Ok(result)
     }
+}
 
+impl FrameCtx<'_> {
     fn filled(&self, low_res: &Tensor) -> Result<Tensor> {
         if self.config.fill_hole_area == 0 {
             return Ok(low_res.clone());
@@ -487,29 +928,19 @@ impl<'m> Tracker<'m> {
         Ok(Tensor::from_vec(v, (h, w), low_res.device())?)
     }
 
-    fn record(
-        &self,
-        frame_idx: usize,
-        output: sam2::FrameOutput,
-        motion_score: Option<f32>,
-    ) -> Result<FrameRecord> {
-        Ok(FrameRecord {
-            frame_idx,
-            output,
-            motion_score,
-        })
-    }
-
     /// The candidates' boxes (and model-space masks) when the mask policy reads
     /// them or the stream is recorded.
-    fn geometry(&self, cand: &sam2::FrameCandidates) -> Result<CandidateGeometry> {
-        let record = self.config.record_stream;
-        if self.mask_policy.reads_boxes() || record {
+    fn geometry(
+        &self,
+        cand: &sam2::FrameCandidates,
+        policy: &dyn MaskPolicy,
+    ) -> Result<CandidateGeometry> {
+        if policy.reads_boxes() || self.config.record_stream {
             Ok(candidate_geometry(
                 &cand.low_res,
                 self.model.config().image_size,
                 self.config.candidate_boxes,
-                self.mask_policy.reads_hires_masks(),
+                policy.reads_hires_masks(),
             )?)
         } else {
             Ok(CandidateGeometry::default())
@@ -527,7 +958,7 @@ impl<'m> Tracker<'m> {
     ) -> Result<StreamFrame> {
         let (_, m, mh, mw) = cand.low_res.dims4()?;
         let logits = cand.low_res.flatten_all()?.to_vec1::<f32>()?;
-        let (w, h) = self.frame_size.expect("set by init");
+        let (w, h) = self.size;
         let (_, c, fh, fw) = cand.conditioned_feature.dims4()?;
         let feat = cand
             .conditioned_feature
@@ -596,22 +1027,31 @@ impl<'m> Tracker<'m> {
 
     fn result(
         &self,
+        object: &ObjectTrack,
         frame_idx: usize,
         low_res: &Tensor,
         iou: &[f32],
         choice: MaskChoice,
         obj: f32,
     ) -> Result<FrameResult> {
-        let (w, h) = self.frame_size.expect("set by init");
+        let (w, h) = self.size;
         let mask = logits_to_frame_mask(low_res, w as usize, h as usize, 0)?;
         let present = obj > self.config.min_obj_score_logits;
         let bbox = if present { mask.bbox() } else { None };
         let size = self.model.config().image_size as f64;
-        let output_box = output_box(&self.config.output, frame_idx, bbox, self.prompt_box);
+        let (first_frame, prompt_box) = object.first_prompt;
+        let output_box = output_box(
+            &self.config.output,
+            frame_idx == first_frame,
+            bbox,
+            prompt_box,
+        );
         Ok(FrameResult {
+            object: object.id,
             frame_idx,
             bbox,
             mask,
+            low_res: low_res.clone(),
             candidate_iou: iou.to_vec(),
             chosen: choice.index,
             object_score_logit: obj,

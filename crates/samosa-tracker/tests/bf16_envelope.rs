@@ -93,7 +93,7 @@ fn bf16_tracking_stays_within_the_reference_bf16_envelope() {
             tracker.step(&frame).unwrap()
         };
         let rec = if t == 0 {
-            tracker.bank().prompted.as_ref().unwrap()
+            tracker.bank().prompted().unwrap()
         } else {
             tracker.bank().get(t).unwrap()
         };

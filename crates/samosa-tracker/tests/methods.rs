@@ -863,21 +863,21 @@ fn difference_9_output_boxes_in_the_configured_convention() {
     let mask = Some(BBox::new(10.0, 20.0, 5.0, 7.0)); // pixels 10..=14 × 20..=26
     let given = Some(BBox::new(9.5, 19.5, 6.0, 8.0));
     let paper = OutputConfig::default();
-    assert_eq!(output_box(&paper, 0, mask, given), given);
-    assert_eq!(output_box(&paper, 3, mask, given), mask);
+    assert_eq!(output_box(&paper, true, mask, given), given);
+    assert_eq!(output_box(&paper, false, mask, given), mask);
     let published = preset("samosa_a").output;
     assert_eq!(
-        output_box(&published, 0, mask, given),
+        output_box(&published, true, mask, given),
         Some(BBox::new(10.0, 20.0, 4.0, 6.0))
     );
     assert_eq!(
-        output_box(&published, 3, mask, given),
+        output_box(&published, false, mask, given),
         Some(BBox::new(10.0, 20.0, 4.0, 6.0))
     );
     // a one-pixel mask at the origin is the published "no target" box
     let dot = Some(BBox::new(0.0, 0.0, 1.0, 1.0));
-    assert_eq!(output_box(&published, 3, dot, given), None);
-    assert_eq!(output_box(&published, 3, None, given), None);
+    assert_eq!(output_box(&published, false, dot, given), None);
+    assert_eq!(output_box(&published, false, None, given), None);
     assert_eq!(
         BoxConvention::LastPixel.convert(BBox::new(3.0, 0.0, 1.0, 1.0)),
         Some(BBox::new(3.0, 0.0, 0.0, 0.0))
@@ -886,7 +886,7 @@ fn difference_9_output_boxes_in_the_configured_convention() {
         box_convention: BoxConvention::PixelEdges,
         first_frame_box: FirstFrameBox::Mask,
     };
-    assert_eq!(output_box(&mixed, 0, mask, given), mask);
+    assert_eq!(output_box(&mixed, true, mask, given), mask);
 }
 
 #[test]

@@ -23,7 +23,7 @@ fn record(frame_idx: usize) -> FrameRecord {
 
 fn bank_up_to(policy: &Sam21, last: usize) -> MemoryBank {
     let mut bank = MemoryBank::new(policy.history_len());
-    bank.prompted = Some(record(0));
+    bank.add_conditioning(record(0));
     for f in 1..=last {
         bank.push(record(f));
     }
@@ -76,7 +76,7 @@ fn a_short_video_limits_the_pointers_as_the_reference_does() {
 fn the_bank_keeps_only_the_window() {
     let p = Sam21::new(7, 16, None);
     let mut bank = MemoryBank::new(p.history_len());
-    bank.prompted = Some(record(0));
+    bank.add_conditioning(record(0));
     for f in 1..=20 {
         bank.push(record(f));
     }
@@ -102,7 +102,7 @@ fn scored(frame_idx: usize, iou: f32, motion: Option<f32>) -> FrameRecord {
 fn tamb_picks_the_best_gated_frames_from_window_and_archive() {
     let p = TambMemory::new(TambConfig::default(), Sam21::new(7, 16, None));
     let mut bank = MemoryBank::with_archive(p.history_len(), p.archive_len());
-    bank.prompted = Some(record(0));
+    bank.add_conditioning(record(0));
     for f in 1..=40 {
         let motion = match f {
             3 | 11 | 17 | 25 | 33 => Some(0.99),

@@ -57,7 +57,7 @@ fn sam21_tracker_matches_the_reference_video_predictor() {
             tracker.step(&frame).unwrap()
         };
         let rec = if t == 0 {
-            tracker.bank().prompted.as_ref().unwrap()
+            tracker.bank().prompted().unwrap()
         } else {
             tracker.bank().get(t).unwrap()
         };

@@ -5,10 +5,11 @@ use super::{
 };
 use crate::bank::MemoryBank;
 
-/// SAM 2.1's rules: the candidate with the highest predicted IoU; the prompted
-/// frame plus the previous `num_maskmem − 1` frames as memories (`t_pos` = 7 −
-/// distance); the prompted frame's pointer plus those of the previous
-/// `max_obj_ptrs − 1` frames.
+/// SAM 2.1's rules: the candidate with the highest predicted IoU; every
+/// conditioning frame (`max_cond_frames_in_attn = −1`) plus the previous
+/// `num_maskmem − 1` tracked frames as memories (`t_pos` = 7 − distance); the
+/// pointers of the conditioning frames up to the current one plus those of the
+/// previous `max_obj_ptrs − 1` tracked frames.
 #[derive(Debug, Clone)]
 pub struct Sam21 {
     /// Memories attended to: the prompted frame plus `num_maskmem − 1` recent ones (7).
@@ -50,15 +51,14 @@ impl MaskPolicy for Sam21 {
 
 impl MemoryPolicy for Sam21 {
     fn select(&self, current: usize, bank: &MemoryBank) -> MemorySelection {
-        let mut sel = MemorySelection::default();
-        let prompted = bank.prompted.as_ref().map(|p| p.frame_idx);
-        if let Some(p) = prompted {
-            sel.memories.push((p, 0));
-        }
+        let mut sel = MemorySelection {
+            memories: conditioning_memories(bank),
+            ..MemorySelection::default()
+        };
         for t_pos in 1..self.num_maskmem {
             let distance = self.num_maskmem - t_pos;
             if let Some(f) = current.checked_sub(distance) {
-                if Some(f) != prompted && bank.get(f).is_some() {
+                if !bank.is_conditioning(f) && bank.get(f).is_some() {
                     sel.memories.push((f, t_pos));
                 }
             }
@@ -72,20 +72,25 @@ impl MemoryPolicy for Sam21 {
     }
 }
 
+/// Every conditioning frame as a memory with `t_pos` 0, in frame order (SAM 2.1
+/// attends to all of them; so do SAMURAI and SAMOSA).
+pub(crate) fn conditioning_memories(bank: &MemoryBank) -> Vec<(usize, usize)> {
+    bank.conditioning().map(|r| (r.frame_idx, 0)).collect()
+}
+
 impl Sam21 {
-    /// SAM 2.1's pointers: the prompted frame's, then the previous
-    /// `max_obj_ptrs − 1` frames' (also used by SAMURAI and SAMOSA).
+    /// SAM 2.1's pointers: the conditioning frames' up to the current one
+    /// (`only_obj_ptrs_in_the_past_for_eval`), then the previous `max_obj_ptrs − 1`
+    /// tracked frames' (also used by SAMURAI and SAMOSA).
     pub fn pointers(&self, current: usize, bank: &MemoryBank) -> Vec<usize> {
-        let prompted = bank.prompted.as_ref().map(|p| p.frame_idx);
-        let mut pointers = Vec::new();
-        if let Some(p) = prompted {
-            if p <= current {
-                pointers.push(p);
-            }
-        }
+        let mut pointers: Vec<usize> = bank
+            .conditioning()
+            .map(|r| r.frame_idx)
+            .filter(|&f| f <= current)
+            .collect();
         for distance in 1..self.max_obj_ptrs {
             if let Some(f) = current.checked_sub(distance) {
-                if Some(f) != prompted && bank.get(f).is_some() {
+                if !bank.is_conditioning(f) && bank.get(f).is_some() {
                     pointers.push(f);
                 }
             }

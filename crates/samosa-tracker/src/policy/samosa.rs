@@ -200,14 +200,13 @@ pub fn frame_scores(r: &FrameRecord) -> FrameScores {
 
 impl MemoryPolicy for TambMemory {
     fn select(&self, current: usize, bank: &MemoryBank) -> MemorySelection {
-        let mut sel = MemorySelection::default();
-        let prompted = bank.prompted.as_ref().map(|p| p.frame_idx);
-        if let Some(p) = prompted {
-            sel.memories.push((p, 0));
-        }
+        let mut sel = MemorySelection {
+            memories: super::sam21::conditioning_memories(bank),
+            ..MemorySelection::default()
+        };
         let stored: Vec<FrameScores> = bank
             .unprompted()
-            .filter(|r| Some(r.frame_idx) != prompted)
+            .filter(|r| r.frame_idx < current)
             .map(frame_scores)
             .collect();
         let mut cfg = self.tamb.clone();

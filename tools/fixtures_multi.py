@@ -1,0 +1,170 @@
+"""Reference values for several objects, a correction and reverse propagation
+(SAM2VideoPredictor, sam2 1.1.0, CPU): the full sam2.1_hiera_t model with seeded
+weights on the first 12 frames of OTB Crossing, hole filling off, every frame that
+receives a prompt kept as a conditioning frame (`add_all_frames_to_correct_as_cond`,
+without which 1.1.0 overwrites a corrected frame on the next propagation: SAM 2
+issues #719, #731). The object-score head's last bias is OBJ_BIAS on both sides
+(as in the bf16 envelope fixture): with seeded weights the score otherwise sits
+within 1e-3 of 0, so the masks, not a coin toss, are compared.
+
+Forward scenario, as a user drives the predictor:
+  boxes for objects 1 and 2 on frame 0, a box for object 3 on frame 6;
+  propagate frames 0..4; a positive click correcting object 1 on frame 4 (a tracked
+  frame, so the click is memory-conditioned and fed the frame's mask logits);
+  propagate frames 4..11.
+Reverse scenario, in a fresh state: boxes for objects 1 and 2 on frame 11, object 3
+on frame 5; propagate in reverse 11..7; a click correcting object 1 on frame 7;
+propagate in reverse 7..0.
+
+Per scenario, object and frame it stores the final low-res mask logits (compact), the
+object-score logit, the object pointer and the box of the frame-size mask. The
+prompts are in the fixture too (`prompts.json`, a JSON string) so that the test runs
+exactly them. One patch to the reference: memories handed to the memory attention are
+promoted to f32 (see `build`). Writes tests/fixtures/video_tiny_crossing12_multi.safetensors.
+    /work/venv/sam2ref/bin/python tools/fixtures_multi.py
+"""
+import json
+import os
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+import torch
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+import seeded  # noqa: E402
+
+SEED = 2024
+FRAMES = 12
+SAMPLES = 512
+OBJ_BIAS_NAME = "sam_mask_decoder.pred_obj_score_head.layers.2.bias"
+OBJ_BIAS = 3.0
+CROSSING = os.path.join(HERE, "../../shared/data/sequences/otb/Crossing/img")
+torch.set_grad_enabled(False)
+
+# frame, object, prompt ({"box": [x, y, w, h]} or {"points": [[x, y, label]]}), pass
+# (prompts of pass 1 are given before the first propagation, pass 2 after it)
+FORWARD = {
+    "reverse": False,
+    "first_pass_end": 4,
+    "prompts": [
+        {"frame": 0, "object": 1, "box": [205, 151, 17, 50], "pass": 1},
+        {"frame": 0, "object": 2, "box": [40, 120, 60, 90], "pass": 1},
+        {"frame": 6, "object": 3, "box": [280, 60, 50, 70], "pass": 1},
+        {"frame": 4, "object": 1, "points": [[206, 173, 1]], "pass": 2},
+    ],
+}
+REVERSE = {
+    "reverse": True,
+    "first_pass_end": 7,
+    "prompts": [
+        {"frame": 11, "object": 1, "box": [190, 145, 17, 48], "pass": 1},
+        {"frame": 11, "object": 2, "box": [40, 120, 60, 90], "pass": 1},
+        {"frame": 5, "object": 3, "box": [280, 60, 50, 70], "pass": 1},
+        {"frame": 7, "object": 1, "points": [[202, 172, 1]], "pass": 2},
+    ],
+}
+
+
+def build():
+    from sam2.build_sam import build_sam2_video_predictor
+
+    predictor = build_sam2_video_predictor(
+        "configs/sam2.1/sam2.1_hiera_t.yaml", ckpt_path=None, device="cpu",
+        hydra_overrides_extra=["++model.add_all_frames_to_correct_as_cond=true"])
+    seeded.fill_seeded(predictor, SEED)
+    with torch.no_grad():
+        predictor.state_dict()[OBJ_BIAS_NAME].fill_(OBJ_BIAS)
+    predictor.eval()
+    assert predictor.add_all_frames_to_correct_as_cond
+    predictor.fill_hole_area = 0
+    # The stored memories are bf16; torch.cat with the f32 object pointers promotes them
+    # to f32, but a frame with no pointer (object 3 before its prompted frame: the
+    # pointers are past-only) hands bf16 memories to the f32 memory attention, which
+    # fails outside autocast. Promote them as the cat does (ours reads memories in f32).
+    attend = predictor.memory_attention.forward
+
+    def attend_f32(curr, memory, curr_pos=None, memory_pos=None, num_obj_ptr_tokens=0):
+        return attend(curr, memory.float(), curr_pos, memory_pos.float(), num_obj_ptr_tokens)
+
+    predictor.memory_attention.forward = attend_f32
+    return predictor
+
+
+def add(predictor, state, p):
+    if "box" in p:
+        x, y, w, h = p["box"]
+        predictor.add_new_points_or_box(state, frame_idx=p["frame"], obj_id=p["object"],
+                                        box=np.array([x, y, x + w, y + h], dtype=np.float32))
+    else:
+        pts = np.array([[x, y] for x, y, _ in p["points"]], dtype=np.float32)
+        labels = np.array([label for _, _, label in p["points"]], dtype=np.int32)
+        predictor.add_new_points_or_box(state, frame_idx=p["frame"], obj_id=p["object"],
+                                        points=pts, labels=labels)
+
+
+def box_of(mask):
+    ys, xs = torch.nonzero(mask, as_tuple=True)
+    if len(xs) == 0:
+        return [0, 0, 0, 0]
+    return [xs.min().item(), ys.min().item(),
+            xs.max().item() + 1 - xs.min().item(), ys.max().item() + 1 - ys.min().item()]
+
+
+def scenario(predictor, frames_dir, sc, tag, out):
+    state = predictor.init_state(video_path=frames_dir)
+    rev = sc["reverse"]
+    for p in sc["prompts"]:
+        if p["pass"] == 1:
+            add(predictor, state, p)
+    start = max(p["frame"] for p in sc["prompts"]) if rev else 0
+    end = sc["first_pass_end"]
+    boxes = {}
+    for t, ids, masks in predictor.propagate_in_video(
+            state, start_frame_idx=start, max_frame_num_to_track=abs(start - end), reverse=rev):
+        for i, o in enumerate(ids):
+            boxes[(o, t)] = box_of(masks[i, 0] > 0)
+    for p in sc["prompts"]:
+        if p["pass"] == 2:
+            add(predictor, state, p)
+    for t, ids, masks in predictor.propagate_in_video(state, start_frame_idx=end, reverse=rev):
+        for i, o in enumerate(ids):
+            boxes[(o, t)] = box_of(masks[i, 0] > 0)
+    for obj_idx, o in enumerate(state["obj_ids"]):
+        d = state["output_dict_per_obj"][obj_idx]
+        for t in range(FRAMES):
+            r = d["cond_frame_outputs"].get(t)
+            kind = "cond"
+            if r is None:
+                r = d["non_cond_frame_outputs"][t]
+                kind = "track"
+            name = f"{tag}.o{o}.f{t}"
+            seeded.compact(out, f"{name}.low_res", r["pred_masks"], SAMPLES)
+            seeded.whole(out, f"{name}.obj", r["object_score_logits"].float().reshape(1))
+            seeded.whole(out, f"{name}.obj_ptr", r["obj_ptr"].float())
+            seeded.whole(out, f"{name}.box", torch.tensor(boxes[(o, t)], dtype=torch.float32))
+            print(tag, "object", o, "frame", t, kind, "obj", round(float(r["object_score_logits"]), 4),
+                  "box", boxes[(o, t)])
+
+
+def main():
+    out = {}
+    predictor = build()
+    with tempfile.TemporaryDirectory() as png, tempfile.TemporaryDirectory() as d:
+        subprocess.run(["cargo", "run", "-q", "-p", "samosa-frames", "--example", "extract_frames", "--",
+                        CROSSING, png, str(FRAMES)], check=True, cwd=os.path.join(HERE, ".."))
+        for i in range(FRAMES):
+            os.rename(os.path.join(png, f"{i:05d}.png"), os.path.join(d, f"{i:05d}.jpg"))
+        scenario(predictor, d, FORWARD, "forward", out)
+        scenario(predictor, d, REVERSE, "reverse", out)
+    meta = json.dumps({"forward": FORWARD, "reverse": REVERSE})
+    out["prompts.json"] = np.frombuffer(meta.encode(), dtype=np.uint8).copy()
+    path = os.path.join(HERE, "../tests/fixtures/video_tiny_crossing12_multi.safetensors")
+    seeded.save(out, path)
+    print("wrote", path, os.path.getsize(path))
+
+
+if __name__ == "__main__":
+    main()
