@@ -1,7 +1,11 @@
 """Per-frame latency of the reference SAM2VideoPredictor (sam2 1.1.0, CPU, 2 threads)
 at tiny/1024² with seeded weights on Crossing frames, and per-module times once the
 memory bank is full; the counterpart of `cargo bench -p samosa-tracker --bench track_step`.
-    /work/venv/sam2ref/bin/python tools/bench_reference_track.py [frames] [--bf16] [--threads N]
+    /work/venv/sam2ref/bin/python tools/bench_reference_track.py [frames] [--bf16] [--threads N] [--objects N]
+
+`--objects N` prompts N objects on frame 0 (the boxes of `benches/multi_object.rs`) and
+reports the per-frame time of `propagate_in_video` over frames 8 on, the counterpart of
+`cargo bench -p samosa-tracker --bench multi_object`.
 
 `--bf16` runs under `torch.autocast("cpu", dtype=torch.bfloat16)`, as SAM 2's README runs
 the model (oneDNN then uses AMX or AVX512-BF16 where the CPU has them).
@@ -21,6 +25,8 @@ sys.path.insert(0, HERE)
 import seeded  # noqa: E402
 
 THREADS = int(sys.argv[sys.argv.index("--threads") + 1]) if "--threads" in sys.argv else 2
+OBJECTS = int(sys.argv[sys.argv.index("--objects") + 1]) if "--objects" in sys.argv else 1
+BOXES = [(205, 151, 17, 50), (40, 120, 60, 90), (280, 60, 50, 70), (120, 20, 40, 40)]
 torch.set_num_threads(THREADS)
 torch.set_grad_enabled(False)
 CROSSING = os.path.join(HERE, "../../shared/data/sequences/otb/Crossing/img")
@@ -29,7 +35,7 @@ CROSSING = os.path.join(HERE, "../../shared/data/sequences/otb/Crossing/img")
 def main():
     from sam2.build_sam import build_sam2_video_predictor
 
-    args = [a for i, a in enumerate(sys.argv[1:]) if not a.startswith("--") and sys.argv[i] != "--threads"]
+    args = [a for i, a in enumerate(sys.argv[1:]) if not a.startswith("--") and sys.argv[i] not in ("--threads", "--objects")]
     bf16 = "--bf16" in sys.argv[1:]
     frames = int(args[0]) if args else 20
     autocast = torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else contextlib.nullcontext()
@@ -58,7 +64,8 @@ def main():
         for i in range(frames):
             os.symlink(os.path.abspath(os.path.join(CROSSING, f"{i % 120 + 1:04d}.jpg")), os.path.join(d, f"{i:05d}.jpg"))
         state = p.init_state(video_path=d)
-        p.add_new_points_or_box(state, frame_idx=0, obj_id=1, box=np.array([205, 151, 222, 201], dtype=np.float32))
+        for k, (x, y, w, h) in enumerate(BOXES[:OBJECTS]):
+            p.add_new_points_or_box(state, frame_idx=0, obj_id=k + 1, box=np.array([x, y, x + w, y + h], dtype=np.float32))
         t = time.perf_counter()
         per_frame = []
         with autocast:
@@ -66,6 +73,10 @@ def main():
                 now = time.perf_counter()
                 per_frame.append(now - t)
                 t = now
+    if OBJECTS > 1 or "--objects" in sys.argv:
+        timed_frames = sorted(per_frame[8:])
+        print(f"{OBJECTS} object(s): propagate_in_video per frame from frame 8: median "
+              f"{timed_frames[len(timed_frames) // 2]:.3f} s over {len(timed_frames)} frames")
     full = sorted(per_frame[17:])
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {'bf16 autocast' if bf16 else 'f32'}, "
           f"CPU capability {torch.backends.cpu.get_cpu_capability()}")

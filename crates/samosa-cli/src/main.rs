@@ -13,6 +13,8 @@ mod overlay;
 mod replay;
 mod segment;
 mod track;
+// the frame loop's files, also used by the multi-object outputs (and their tests)
+use track::track_loop;
 mod tracker_args;
 mod weights;
 

@@ -1,10 +1,12 @@
 //! `samosa track`: one object through a folder of frames or a video, from a box on
-//! the first frame. Every output path is checked (and none may be an input)
+//! the first frame (several objects, prompts on any frame and backward runs: `multi`). Every output path is checked (and none may be an input)
 //! before anything is read or created; the files are created once the model is
 //! loaded. Boxes are written and flushed frame by frame, so an interrupted run
 //! keeps every line written so far; Ctrl-C finishes the current frame, closes
 //! every file (the GIF gets its trailer) and exits with status 130.
 
+mod multi;
+mod multi_outputs;
 pub(crate) mod track_loop;
 
 use crate::outputs::Kind;
@@ -19,7 +21,7 @@ use std::path::{Path, PathBuf};
 /// Where the frames come from and where the object is on the first one.
 #[derive(clap::Args)]
 #[command(group(clap::ArgGroup::new("input").required(true).args(["frames", "video"])))]
-#[command(group(clap::ArgGroup::new("init").required(true).args(["init_box", "init_gt"])))]
+#[command(group(clap::ArgGroup::new("init").required(true).args(["init_box", "init_gt", "prompts"])))]
 pub struct InputArgs {
     /// A folder of JPEG/PNG frames, in natural order.
     #[arg(long)]
@@ -35,6 +37,13 @@ pub struct InputArgs {
     /// file (only that line is read).
     #[arg(long)]
     init_gt: Option<PathBuf>,
+    /// Several objects and prompts on any frame: a JSON list of
+    /// `{"frame": 0, "object": 1, "box": [x, y, w, h]}` or
+    /// `{"frame": 5, "object": 1, "points": [[x, y, label], ...]}` (label 1
+    /// object, 0 background; frames count from 0). An object's first prompt
+    /// starts it, later ones correct it.
+    #[arg(long, value_name = "FILE.json")]
+    prompts: Option<PathBuf>,
 }
 
 /// An opened input: the frames, the first frame's box and its prompt (checked
@@ -102,6 +111,16 @@ pub struct Args {
     /// object score, presence, the motion predictor's box, EDRM's error/recovery.
     #[arg(long, value_name = "FILE.jsonl")]
     decisions: Option<PathBuf>,
+    /// Propagate backward, from the latest prompted frame down to frame 0.
+    #[arg(long)]
+    reverse: bool,
+    /// Write one DAVIS-style palette PNG per frame into this folder (pixel value =
+    /// object id; overlaps go to the higher logit).
+    #[arg(long)]
+    palette: Option<PathBuf>,
+    /// Write the masks as COCO RLE annotations (one per object and frame).
+    #[arg(long, value_name = "FILE.json")]
+    coco: Option<PathBuf>,
     /// Record what the policies read on each frame (candidate masks, predicted
     /// IoUs, object score, the feature map where the masks lie) as a candidate
     /// stream that `samosa replay --stream` runs without the model.
@@ -147,6 +166,10 @@ fn config_path(out: &Path) -> PathBuf {
 }
 
 pub fn run(args: Args) -> Result<()> {
+    if args.input.prompts.is_some() || args.reverse || args.palette.is_some() || args.coco.is_some()
+    {
+        return multi::run(args);
+    }
     // a wrong configuration is reported before anything is loaded
     let method = args.tracker.method_config()?;
     let config_echo = config_path(&args.out);

@@ -26,6 +26,7 @@ mod error;
 mod frames;
 mod got10k;
 mod lasot;
+mod masks;
 mod otb;
 mod sequence;
 mod text;
@@ -37,6 +38,9 @@ use std::str::FromStr;
 
 pub use error::DatasetError;
 pub use lasot::{LASOT_ATTRIBUTES, LASOT_TEST_SEQUENCES};
+pub use masks::{
+    coco_rle_decode, coco_rle_encode, read_palette_png, voc_palette, write_palette_png,
+};
 pub use sequence::Sequence;
 pub use text::{parse_boxes, read_boxes, read_first_box};
 

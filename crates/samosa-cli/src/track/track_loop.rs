@@ -16,7 +16,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use crate::overlay::{draw_overlay, mask_image};
 
 /// One line of `--decisions`.
-fn decision_line(r: &FrameResult) -> serde_json::Value {
+pub(crate) fn decision_line(r: &FrameResult) -> serde_json::Value {
     let b = |b: Option<BBox>| b.map(|b| [b.x, b.y, b.w, b.h]);
     serde_json::json!({
         "frame": r.frame_idx,
@@ -36,13 +36,13 @@ fn decision_line(r: &FrameResult) -> serde_json::Value {
 }
 
 /// A text file written line by line, every write error naming the file.
-struct Lines {
+pub(crate) struct Lines {
     path: PathBuf,
     file: BufWriter<File>,
 }
 
 impl Lines {
-    fn create(path: &Path) -> Result<Self> {
+    pub(crate) fn create(path: &Path) -> Result<Self> {
         let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
         Ok(Self {
             path: path.to_path_buf(),
@@ -50,13 +50,13 @@ impl Lines {
         })
     }
 
-    fn line(&mut self, text: impl std::fmt::Display) -> Result<()> {
+    pub(crate) fn line(&mut self, text: impl std::fmt::Display) -> Result<()> {
         writeln!(self.file, "{text}")
             .and_then(|_| self.file.flush())
             .with_context(|| format!("writing {}", self.path.display()))
     }
 
-    fn close(mut self) -> Result<()> {
+    pub(crate) fn close(mut self) -> Result<()> {
         self.file
             .flush()
             .and_then(|_| self.file.get_ref().sync_all())
@@ -64,7 +64,7 @@ impl Lines {
     }
 }
 
-enum Overlay {
+pub(crate) enum Overlay {
     Folder(PathBuf),
     /// The file is created up front; the encoder on the first frame (it needs the size).
     Gif {
@@ -75,7 +75,7 @@ enum Overlay {
 }
 
 impl Overlay {
-    fn create(path: &Path) -> Result<Self> {
+    pub(crate) fn create(path: &Path) -> Result<Self> {
         if path
             .extension()
             .is_some_and(|e| e.eq_ignore_ascii_case("gif"))
@@ -93,7 +93,7 @@ impl Overlay {
         }
     }
 
-    fn add(&mut self, idx: usize, picture: image::RgbImage) -> Result<()> {
+    pub(crate) fn add(&mut self, idx: usize, picture: image::RgbImage) -> Result<()> {
         match self {
             Overlay::Folder(dir) => {
                 let p = dir.join(format!("{idx:05}.png"));
@@ -139,7 +139,7 @@ impl Overlay {
 
     /// Writes the GIF trailer and flushes; a GIF without frames is removed
     /// (nothing to show, and an empty file is not a GIF).
-    fn close(self) -> Result<()> {
+    pub(crate) fn close(self) -> Result<()> {
         if let Overlay::Gif {
             path,
             file,

@@ -1,0 +1,265 @@
+//! `samosa track --prompts` (and `--reverse`, `--palette`, `--coco`): several
+//! objects, prompts on any frame, propagation forward or backward over a whole
+//! clip ([`samosa_tracker::track_clip`]). Every frame's lines and files are
+//! written as soon as it is tracked; Ctrl-C finishes the frame and closes the files.
+//!
+//! `--out` keeps the one-object format (`x,y,w,h` per frame) when one object is
+//! prompted on frame 0 and tracked forward; otherwise each line is
+//! `frame,object,x,y,w,h,score` (0-based frame, the object-score logit),
+//! written in propagation order. `--masks DIR` writes `DIR/<object>/<frame>.png`
+//! (the one-object layout `DIR/<frame>.png` in the one-object case), `--palette
+//! DIR` one DAVIS-style palette PNG per frame (pixel = object id; where masks
+//! overlap, the object with the higher logit), `--coco FILE.json` one COCO RLE
+//! annotation per object and frame where its mask is not empty.
+
+use super::multi_outputs::{MultiSinks, OutputPaths};
+use super::track_loop::stop_on_ctrl_c;
+use super::{config_path, overlay_kind, Args};
+use crate::outputs::{Kind, Plan};
+use anyhow::{bail, Context, Result};
+use image::RgbImage;
+use indicatif::{ProgressBar, ProgressStyle};
+use samosa_tracker::{parse_prompts, track_clip, PromptSpec};
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::Ordering;
+
+/// Decoded video frames held at most (bytes): a backward or prompted-ahead run
+/// over a video needs every frame; a longer video should be extracted to a folder.
+const MAX_DECODED_BYTES: usize = 4 << 30;
+
+/// Prompt files larger than this are refused before they are read.
+const MAX_PROMPTS_BYTES: u64 = 64 << 20;
+
+/// A clip with random access: a frame folder, or a video decoded once.
+enum Clip {
+    Folder {
+        paths: Vec<PathBuf>,
+        size: (u32, u32),
+    },
+    Decoded(Vec<RgbImage>),
+}
+
+impl Clip {
+    fn open(path: &Path, max_frames: Option<usize>) -> Result<Self> {
+        if path.is_dir() {
+            let mut paths = samosa_frames::list_images(path)?;
+            if let Some(m) = max_frames {
+                paths.truncate(m);
+            }
+            let first = paths
+                .first()
+                .with_context(|| format!("{}: no frames", path.display()))?;
+            let size = samosa_frames::read_image(first)?.dimensions();
+            return Ok(Clip::Folder { paths, size });
+        }
+        let mut source = samosa_frames::open_source(path)?;
+        let (w, h) = source.frame_size();
+        let per_frame = (w as usize * h as usize * 3).max(1);
+        let mut frames = Vec::new();
+        while max_frames.is_none_or(|m| frames.len() < m) {
+            let Some(f) = source.next_frame()? else { break };
+            if (frames.len() + 1) * per_frame > MAX_DECODED_BYTES {
+                bail!(
+                    "{}: more than {} frames of {w}x{h} would not fit in {} GiB of memory; extract the frames to a folder and give --frames",
+                    path.display(),
+                    frames.len(),
+                    MAX_DECODED_BYTES >> 30
+                );
+            }
+            frames.push(f.image);
+        }
+        if frames.is_empty() {
+            bail!("{}: no frames", path.display());
+        }
+        Ok(Clip::Decoded(frames))
+    }
+
+    fn len(&self) -> usize {
+        match self {
+            Clip::Folder { paths, .. } => paths.len(),
+            Clip::Decoded(f) => f.len(),
+        }
+    }
+
+    fn size(&self) -> (u32, u32) {
+        match self {
+            Clip::Folder { size, .. } => *size,
+            Clip::Decoded(f) => f[0].dimensions(),
+        }
+    }
+
+    fn frame(&self, i: usize) -> Result<RgbImage> {
+        match self {
+            Clip::Folder { paths, size } => {
+                let img = samosa_frames::read_image(&paths[i])?;
+                if img.dimensions() != *size {
+                    bail!(
+                        "{}: the frame is {}x{}, the first frame is {}x{}",
+                        paths[i].display(),
+                        img.width(),
+                        img.height(),
+                        size.0,
+                        size.1
+                    );
+                }
+                Ok(img)
+            }
+            Clip::Decoded(f) => Ok(f[i].clone()),
+        }
+    }
+}
+
+fn read_prompts(path: &Path) -> Result<Vec<PromptSpec>> {
+    let meta = std::fs::metadata(path).with_context(|| format!("--prompts {}", path.display()))?;
+    if meta.len() > MAX_PROMPTS_BYTES {
+        bail!(
+            "--prompts {}: {} bytes, more than a prompts file can need ({} MiB at most)",
+            path.display(),
+            meta.len(),
+            MAX_PROMPTS_BYTES >> 20
+        );
+    }
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    parse_prompts(&text).with_context(|| format!("--prompts {}", path.display()))
+}
+
+pub(super) fn run(args: Args) -> Result<()> {
+    let method = args.tracker.method_config()?;
+    if args.record_stream.is_some() {
+        bail!("--record-stream records one object tracked forward from frame 0 with --init-box or --init-gt; it cannot be combined with --prompts, --reverse, --palette or --coco");
+    }
+    let config_echo = config_path(&args.out);
+    Plan::new()
+        .output("--out", &args.out, Kind::File)
+        .output("(the configuration echo)", &config_echo, Kind::File)
+        .output_opt("--masks", args.masks.as_deref(), Kind::Folder)
+        .output_opt("--palette", args.palette.as_deref(), Kind::Folder)
+        .output_opt("--coco", args.coco.as_deref(), Kind::File)
+        .output_opt(
+            "--overlay",
+            args.overlay.as_deref(),
+            overlay_kind(args.overlay.as_deref()),
+        )
+        .output_opt("--decisions", args.decisions.as_deref(), Kind::File)
+        .input("--init-gt", args.input.init_gt.as_deref())
+        .input("--prompts", args.input.prompts.as_deref())
+        .input("--frames", args.input.frames.as_deref())
+        .input("--video", args.input.video.as_deref())
+        .input("--checkpoint", Some(&args.tracker.checkpoint))
+        .input("--config", args.tracker.method.config.as_deref())
+        .check()?;
+    let prompts = match &args.input.prompts {
+        Some(p) => read_prompts(p)?,
+        None => vec![PromptSpec {
+            frame: 0,
+            object: 1,
+            prompt: sam2::FramePrompt::from_box(args.input.first_box()?),
+        }],
+    };
+    let input = args
+        .input
+        .frames
+        .as_ref()
+        .or(args.input.video.as_ref())
+        .expect("clap requires one")
+        .clone();
+    let clip = Clip::open(&input, args.max_frames)?;
+    let n = clip.len();
+    let (w, h) = clip.size();
+    let what = |p: &PromptSpec| match &args.input.prompts {
+        Some(f) => format!(
+            "--prompts {}: object {} on frame {}",
+            f.display(),
+            p.object,
+            p.frame
+        ),
+        None => "--init-box".to_string(),
+    };
+    for p in &prompts {
+        if p.frame >= n {
+            bail!(
+                "{}: {} has {n} frames (frames count from 0)",
+                what(p),
+                input.display()
+            );
+        }
+        p.prompt
+            .validate(w, h)
+            .with_context(|| format!("{} ({w}x{h} frames)", what(p)))?;
+    }
+    let first_object = prompts[0].object;
+    let one_object = !args.reverse
+        && prompts.iter().all(|p| p.object == first_object)
+        && prompts.iter().any(|p| p.frame == 0);
+    let model = args.tracker.load_model()?;
+    let mut tracker = args.tracker.build(&model, Some(n))?;
+    let stop = stop_on_ctrl_c();
+    let paths = OutputPaths {
+        out: args.out.clone(),
+        masks: args.masks.clone(),
+        palette: args.palette.clone(),
+        coco: args.coco.clone(),
+        overlay: args.overlay.clone(),
+        decisions: args.decisions.clone(),
+    };
+    let mut sinks = MultiSinks::create(&paths, one_object, (w, h))?;
+    args.tracker.write_config(&config_echo)?;
+    let order = samosa_tracker::propagation_order(n, &prompts, args.reverse);
+    let bar = ProgressBar::new(order.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} frames  {per_sec}  ETA {eta}  {msg}")
+            .expect("static template"),
+    );
+    let mut interrupted = false;
+    let overlay_on = args.overlay.is_some();
+    let outcome = track_clip(
+        &mut tracker,
+        n,
+        &prompts,
+        args.reverse,
+        |i| clip.frame(i),
+        |f, results| -> Result<ControlFlow<()>> {
+            let image = if overlay_on {
+                Some(clip.frame(f)?)
+            } else {
+                None
+            };
+            sinks.write(f, image.as_ref(), &results)?;
+            bar.inc(1);
+            bar.set_message(format!("frame {f}, {} objects", results.len()));
+            if stop.load(Ordering::SeqCst) {
+                interrupted = true;
+                return Ok(ControlFlow::Break(()));
+            }
+            Ok(ControlFlow::Continue(()))
+        },
+    );
+    bar.finish_and_clear();
+    let closed = sinks.close();
+    let frames = outcome?;
+    closed?;
+    let objects = {
+        let mut ids: Vec<_> = prompts.iter().map(|p| p.object).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        ids.len()
+    };
+    let written = format!(
+        "{frames} frames x {objects} objects tracked{} ({}, preset {}) -> {} (configuration: {})",
+        if args.reverse { " backward" } else { "" },
+        method.method.name(),
+        method.preset,
+        args.out.display(),
+        config_echo.display()
+    );
+    if interrupted {
+        return Err(crate::Interrupted(format!(
+            "interrupted: {written}; every file is complete up to that frame"
+        ))
+        .into());
+    }
+    println!("{written}");
+    Ok(())
+}
