@@ -19,7 +19,10 @@ propagate in reverse 7..0.
 Per scenario, object and frame it stores the final low-res mask logits (compact), the
 object-score logit, the object pointer and the box of the frame-size mask. The
 prompts are in the fixture too (`prompts.json`, a JSON string) so that the test runs
-exactly them. One patch to the reference: memories handed to the memory attention are
+exactly them. With `--masks` it runs mask prompts instead (`add_new_mask`: object 2 given
+as an ellipse on frame 0 beside object 1's box, then a box-shaped mask replacing object
+1's tracked mask on frame 3; 6 frames) -> video_tiny_crossing6_masks.safetensors, the
+masks stored as `maskK` (K: the prompt's index). One patch to the reference: memories handed to the memory attention are
 promoted to f32 (see `build`). Writes tests/fixtures/video_tiny_crossing12_multi.safetensors.
     /work/venv/sam2ref/bin/python tools/fixtures_multi.py
 """
@@ -56,6 +59,17 @@ FORWARD = {
         {"frame": 4, "object": 1, "points": [[206, 173, 1]], "pass": 2},
     ],
 }
+# --masks: mask prompts (`add_new_mask`), a first one and one on a tracked frame
+MASKS = {
+    "reverse": False,
+    "first_pass_end": 3,
+    "prompts": [
+        {"frame": 0, "object": 1, "box": [205, 151, 17, 50], "pass": 1},
+        {"frame": 0, "object": 2, "mask": ["ellipse", [70, 165, 30, 45]], "pass": 1},
+        {"frame": 3, "object": 1, "mask": ["box", [199, 150, 18, 47]], "pass": 2},
+    ],
+}
+MASK_FRAMES = 6
 REVERSE = {
     "reverse": True,
     "first_pass_end": 7,
@@ -93,7 +107,20 @@ def build():
     return predictor
 
 
+def mask_of(spec):
+    """A frame-size (240 x 360) 0/1 mask: an ellipse (cx, cy, rx, ry) or a box."""
+    ys, xs = np.mgrid[0:240, 0:360]
+    kind, (a, b, c, d) = spec
+    if kind == "ellipse":
+        return (((xs - a) / c) ** 2 + ((ys - b) / d) ** 2 <= 1.0)
+    return (xs >= a) & (xs < a + c) & (ys >= b) & (ys < b + d)
+
+
 def add(predictor, state, p):
+    if "mask" in p:
+        predictor.add_new_mask(state, frame_idx=p["frame"], obj_id=p["object"],
+                               mask=torch.from_numpy(mask_of(p["mask"])))
+        return
     if "box" in p:
         x, y, w, h = p["box"]
         predictor.add_new_points_or_box(state, frame_idx=p["frame"], obj_id=p["object"],
@@ -134,7 +161,7 @@ def scenario(predictor, frames_dir, sc, tag, out):
             boxes[(o, t)] = box_of(masks[i, 0] > 0)
     for obj_idx, o in enumerate(state["obj_ids"]):
         d = state["output_dict_per_obj"][obj_idx]
-        for t in range(FRAMES):
+        for t in range(state["num_frames"]):
             r = d["cond_frame_outputs"].get(t)
             kind = "cond"
             if r is None:
@@ -152,16 +179,28 @@ def scenario(predictor, frames_dir, sc, tag, out):
 def main():
     out = {}
     predictor = build()
+    masks = "--masks" in sys.argv[1:]
+    frames = MASK_FRAMES if masks else FRAMES
     with tempfile.TemporaryDirectory() as png, tempfile.TemporaryDirectory() as d:
         subprocess.run(["cargo", "run", "-q", "-p", "samosa-frames", "--example", "extract_frames", "--",
-                        CROSSING, png, str(FRAMES)], check=True, cwd=os.path.join(HERE, ".."))
-        for i in range(FRAMES):
+                        CROSSING, png, str(frames)], check=True, cwd=os.path.join(HERE, ".."))
+        for i in range(frames):
             os.rename(os.path.join(png, f"{i:05d}.png"), os.path.join(d, f"{i:05d}.jpg"))
-        scenario(predictor, d, FORWARD, "forward", out)
-        scenario(predictor, d, REVERSE, "reverse", out)
-    meta = json.dumps({"forward": FORWARD, "reverse": REVERSE})
+        if masks:
+            scenario(predictor, d, MASKS, "masks", out)
+        else:
+            scenario(predictor, d, FORWARD, "forward", out)
+            scenario(predictor, d, REVERSE, "reverse", out)
+    if masks:
+        meta = json.dumps({"masks": MASKS})
+        for k, p in enumerate(MASKS["prompts"]):
+            if "mask" in p:
+                out[f"mask{k}"] = mask_of(p["mask"]).astype(np.uint8)
+    else:
+        meta = json.dumps({"forward": FORWARD, "reverse": REVERSE})
     out["prompts.json"] = np.frombuffer(meta.encode(), dtype=np.uint8).copy()
-    path = os.path.join(HERE, "../tests/fixtures/video_tiny_crossing12_multi.safetensors")
+    name = "video_tiny_crossing6_masks" if masks else "video_tiny_crossing12_multi"
+    path = os.path.join(HERE, f"../tests/fixtures/{name}.safetensors")
     seeded.save(out, path)
     print("wrote", path, os.path.getsize(path))
 

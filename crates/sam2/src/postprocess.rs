@@ -83,7 +83,7 @@ pub fn resize_bilinear(
 }
 
 /// A binary mask at frame resolution from low-res logits.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct FrameMask {
     /// Columns.
     pub width: usize,
@@ -102,6 +102,68 @@ impl FrameMask {
     pub fn bbox(&self) -> Option<samosa_geometry::BBox> {
         samosa_geometry::mask_to_box(&self.pixels, self.width, self.height)
     }
+}
+
+/// `F.interpolate(x, (out_h, out_w), mode="bilinear", align_corners=False,
+/// antialias=True)` on a row-major `w × h` map: a separable triangle filter whose
+/// support widens with the reduction (torch's `_upsample_bilinear2d_aa`; for
+/// enlargements it is plain bilinear).
+pub fn resize_bilinear_antialias(
+    src: &[f32],
+    w: usize,
+    h: usize,
+    out_w: usize,
+    out_h: usize,
+) -> Vec<f32> {
+    assert_eq!(src.len(), w * h, "map of another size");
+    let taps = |input: usize, output: usize| -> Vec<(usize, Vec<f32>)> {
+        let scale = input as f32 / output as f32;
+        let support = if scale >= 1.0 { scale } else { 1.0 };
+        let invscale = if scale >= 1.0 { 1.0 / scale } else { 1.0 };
+        (0..output)
+            .map(|i| {
+                let center = scale * (i as f32 + 0.5);
+                let xmin = ((center - support + 0.5) as i64).max(0) as usize;
+                let xmax = ((center + support + 0.5) as i64).min(input as i64) as usize;
+                let mut wts: Vec<f32> = (xmin..xmax)
+                    .map(|j| {
+                        let x = (j as f32 - center + 0.5) * invscale;
+                        (1.0 - x.abs()).max(0.0)
+                    })
+                    .collect();
+                let total: f32 = wts.iter().sum();
+                if total != 0.0 {
+                    wts.iter_mut().for_each(|v| *v /= total);
+                }
+                (xmin, wts)
+            })
+            .collect()
+    };
+    // along the rows first, then the columns
+    let horizontal = taps(w, out_w);
+    let mut rows = vec![0f32; out_w * h];
+    for y in 0..h {
+        let line = &src[y * w..(y + 1) * w];
+        for (x, (x0, wts)) in horizontal.iter().enumerate() {
+            rows[y * out_w + x] = wts
+                .iter()
+                .enumerate()
+                .map(|(k, wt)| wt * line[x0 + k])
+                .sum();
+        }
+    }
+    let vertical = taps(h, out_h);
+    let mut out = vec![0f32; out_w * out_h];
+    for (y, (y0, wts)) in vertical.iter().enumerate() {
+        for x in 0..out_w {
+            out[y * out_w + x] = wts
+                .iter()
+                .enumerate()
+                .map(|(k, wt)| wt * rows[(y0 + k) * out_w + x])
+                .sum();
+        }
+    }
+    out
 }
 
 /// Low-res logits `[256, 256]` (any 2-D tensor) -> frame mask: optional hole filling

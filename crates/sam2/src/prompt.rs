@@ -20,13 +20,16 @@ pub struct PromptPoint {
     pub label: PointLabel,
 }
 
-/// What the user gives on a frame: a box, clicks, or both.
+/// What the user gives on a frame: a box, clicks, or both; or a mask.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct FramePrompt {
     /// A box in frame pixels.
     pub bbox: Option<BBox>,
     /// Clicks in frame pixels.
     pub points: Vec<PromptPoint>,
+    /// A mask at frame size (the reference's `add_new_mask`: the mask itself is the
+    /// frame's output); alone, without box or clicks.
+    pub mask: Option<crate::postprocess::FrameMask>,
 }
 
 impl FramePrompt {
@@ -34,8 +37,41 @@ impl FramePrompt {
     pub fn from_box(b: BBox) -> Self {
         Self {
             bbox: Some(b),
-            points: Vec::new(),
+            ..Self::default()
         }
+    }
+
+    /// A mask prompt alone.
+    pub fn from_mask(mask: crate::postprocess::FrameMask) -> Self {
+        Self {
+            mask: Some(mask),
+            ..Self::default()
+        }
+    }
+
+    /// The mask as the model takes it, `[1, 1, image_size, image_size]` of 0/1: resized
+    /// as `add_new_mask` does (bilinear with antialiasing, then `>= 0.5`); `None`
+    /// without a mask.
+    pub fn mask_input(&self, image_size: usize, device: &Device) -> Result<Option<Tensor>> {
+        let Some(m) = &self.mask else {
+            return Ok(None);
+        };
+        let src: Vec<f32> = m.pixels.iter().map(|&p| f32::from(u8::from(p))).collect();
+        let up = if (m.width, m.height) == (image_size, image_size) {
+            src
+        } else {
+            crate::postprocess::resize_bilinear_antialias(
+                &src, m.width, m.height, image_size, image_size,
+            )
+            .into_iter()
+            .map(|v| if v >= 0.5 { 1.0 } else { 0.0 })
+            .collect()
+        };
+        Ok(Some(Tensor::from_vec(
+            up,
+            (1, 1, image_size, image_size),
+            device,
+        )?))
     }
 
     /// Number of prompt points as the reference counts them for the multimask rule
@@ -49,6 +85,20 @@ impl FramePrompt {
     /// beyond its edges; clicks must lie inside it.
     pub fn validate(&self, width: u32, height: u32) -> Result<()> {
         let (w, h) = (width as f64, height as f64);
+        if let Some(m) = &self.mask {
+            if self.bbox.is_some() || !self.points.is_empty() {
+                return Err(Sam2Error::InvalidPrompt(
+                    "a mask prompt comes alone: give the box or clicks in another prompt".into(),
+                ));
+            }
+            if (m.width, m.height) != (width as usize, height as usize) {
+                return Err(Sam2Error::InvalidPrompt(format!(
+                    "the mask is {}x{}, the frame is {width}x{height}",
+                    m.width, m.height
+                )));
+            }
+            return Ok(());
+        }
         if self.bbox.is_none() && self.points.is_empty() {
             return Err(Sam2Error::InvalidPrompt(
                 "no prompt: give a box or at least one point".into(),
@@ -170,6 +220,7 @@ mod tests {
                 y: 500.0,
                 label: PointLabel::Positive,
             }],
+            mask: None,
         };
         assert!(p
             .validate(100, 100)
@@ -187,6 +238,7 @@ mod tests {
                 y: 50.0,
                 label: PointLabel::Negative,
             }],
+            mask: None,
         };
         let m = p.to_model_prompts(100, 200, 1024, &Device::Cpu).unwrap();
         let (c, l) = m.points.unwrap();

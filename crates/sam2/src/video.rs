@@ -54,6 +54,9 @@ pub struct FrameCandidates {
     pub single_mask_stability: Option<f32>,
     /// The memory-conditioned image feature the decoder read, `[1, 256, 64, 64]`.
     pub conditioned_feature: Tensor,
+    /// The object pointer when the frame fixes it (a mask prompt); else
+    /// [`Sam2VideoModel::commit`] takes it from the chosen candidate's token.
+    pub obj_ptr: Option<Tensor>,
 }
 
 impl FrameCandidates {
@@ -342,6 +345,81 @@ impl Sam2VideoModel {
             min_obj_score_logits: query.min_obj_score_logits,
             single_mask_stability,
             conditioned_feature: pix,
+            obj_ptr: None,
+        })
+    }
+
+    /// A frame prompted with a mask, `mask_input` `[1, 1, S, S]` of 0/1 at the model
+    /// size ([`crate::FramePrompt::mask_input`]): the mask is the output
+    /// (`_use_mask_as_output`, SAM 2.1's `use_mask_input_as_output_without_sam`):
+    /// logits ±10 reduced to 256² (bilinear, antialiased), predicted IoU 1, object
+    /// score +10 if any pixel is set (else −10), and the object pointer from the SAM
+    /// heads on the unconditioned features with the mask (`mask_downsample`) as
+    /// dense prompt; one candidate. No memory is read, on any frame.
+    pub fn mask_candidates(
+        &self,
+        features: &ImageFeatures,
+        mask_input: &Tensor,
+        min_obj_score_logits: f32,
+    ) -> Result<FrameCandidates> {
+        with_precision(self.config().precision, || {
+            self.mask_candidates_inner(features, mask_input, min_obj_score_logits)
+        })
+    }
+
+    fn mask_candidates_inner(
+        &self,
+        features: &ImageFeatures,
+        mask_input: &Tensor,
+        min_obj_score_logits: f32,
+    ) -> Result<FrameCandidates> {
+        let (_, _, mh, mw) = mask_input.dims4()?;
+        let dev = mask_input.device().clone();
+        let high = mask_input.affine(20.0, -10.0)?;
+        let low = crate::postprocess::resize_bilinear_antialias(
+            &high.flatten_all()?.to_vec1::<f32>()?,
+            mw,
+            mh,
+            mw / 4,
+            mh / 4,
+        );
+        let low_res = Tensor::from_vec(low, (1, 1, mh / 4, mw / 4), &dev)?;
+        let prompts = Prompts {
+            points: Some((
+                Tensor::zeros((1, 1, 2), DType::F32, &dev)?,
+                Tensor::full(-1f32, (1, 1), &dev)?,
+            )),
+            boxes: None,
+            masks: Some(self.memory.mask_downsample(mask_input)?),
+        };
+        let pix = features.vision_features.clone();
+        let all = self.image.decode(&pix, features, &prompts)?;
+        let token = all.mask_tokens_out.narrow(1, 0, 1)?.squeeze(1)?;
+        let sam_score = all.object_score_logits.reshape((1, 1))?;
+        let appearing = mask_input
+            .max_keepdim(3)?
+            .flatten_all()?
+            .max(0)?
+            .to_scalar::<f32>()?
+            > 0.0;
+        let object_score_logit = if appearing { 10.0 } else { -10.0 };
+        // gated by the SAM heads' own object score, then by the mask's presence
+        let obj_ptr = if appearing {
+            self.memory.object_pointer(&token, &sam_score)?
+        } else {
+            self.memory
+                .object_pointer(&token, &Tensor::new(&[[-10f32]], &dev)?)?
+        };
+        Ok(FrameCandidates {
+            all,
+            multimask: false,
+            iou: vec![1.0],
+            low_res,
+            object_score_logit,
+            min_obj_score_logits,
+            single_mask_stability: None,
+            conditioned_feature: pix,
+            obj_ptr: Some(obj_ptr),
         })
     }
 
@@ -403,7 +481,10 @@ impl Sam2VideoModel {
             &[[cand.object_score_logit - cand.min_obj_score_logits]],
             token.device(),
         )?;
-        let obj_ptr = self.memory.object_pointer(&token, &gated)?;
+        let obj_ptr = match &cand.obj_ptr {
+            Some(p) => p.clone(),
+            None => self.memory.object_pointer(&token, &gated)?,
+        };
         let mem_src = memory_mask.unwrap_or(&low_res);
         let size = self.config().image_size;
         let (lh, lw) = mem_src.dims2()?;

@@ -91,7 +91,11 @@ pub fn run(args: Args) -> Result<()> {
         .iter()
         .map(|p| parse_point(p))
         .collect::<Result<Vec<_>>>()?;
-    let prompt = FramePrompt { bbox, points };
+    let prompt = FramePrompt {
+        bbox,
+        points,
+        mask: None,
+    };
     let image = samosa_frames::read_image(&args.image)?;
     prompt
         .validate(image.width(), image.height())

@@ -40,8 +40,9 @@ pub struct InputArgs {
     /// Several objects and prompts on any frame: a JSON list of
     /// `{"frame": 0, "object": 1, "box": [x, y, w, h]}` or
     /// `{"frame": 5, "object": 1, "points": [[x, y, label], ...]}` (label 1
-    /// object, 0 background; frames count from 0). An object's first prompt
-    /// starts it, later ones correct it.
+    /// object, 0 background) or `{"frame": 0, "object": 2, "mask": "m.png"}` (a
+    /// binary PNG at frame size, relative to this file); frames count from 0. An
+    /// object's first prompt starts it, later ones correct it.
     #[arg(long, value_name = "FILE.json")]
     prompts: Option<PathBuf>,
 }

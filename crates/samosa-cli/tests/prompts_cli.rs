@@ -59,7 +59,18 @@ fn bad_prompts_are_reported_before_the_model_loads() {
             "label 3",
         ),
         ("not json", "not valid JSON"),
+        (
+            r#"[{"frame": 0, "object": 3, "mask": "missing.png"}]"#,
+            "the mask of object 3 on frame 0",
+        ),
+        (
+            r#"[{"frame": 0, "object": 3, "mask": "small.png"}]"#,
+            "the mask is 4x3, the frame is 480x270",
+        ),
     ];
+    image::GrayImage::new(4, 3)
+        .save(d.join("small.png"))
+        .unwrap();
     for (text, want) in cases {
         let (ok, err) = track(&d, text, &[]);
         assert!(

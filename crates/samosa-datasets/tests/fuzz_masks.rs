@@ -17,8 +17,14 @@ fn crafted() -> Vec<(&'static str, Vec<u8>)> {
     vec![
         ("stripes.txt", coco_rle_encode(&mask, W, H).into_bytes()),
         ("blob.txt", coco_rle_encode(&blob, W, H).into_bytes()),
-        ("empty_mask.txt", coco_rle_encode(&vec![false; W * H], W, H).into_bytes()),
-        ("full_mask.txt", coco_rle_encode(&vec![true; W * H], W, H).into_bytes()),
+        (
+            "empty_mask.txt",
+            coco_rle_encode(&vec![false; W * H], W, H).into_bytes(),
+        ),
+        (
+            "full_mask.txt",
+            coco_rle_encode(&vec![true; W * H], W, H).into_bytes(),
+        ),
         ("long_run.txt", b"ooooooooooooo1".to_vec()),
         ("negative_delta.txt", b"1111Y".to_vec()),
     ]

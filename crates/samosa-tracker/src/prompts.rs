@@ -1,7 +1,9 @@
 //! The prompts of a multi-object run, as `samosa track --prompts FILE.json`
 //! reads them: a JSON list of `{"frame": 0, "object": 1, "box": [x, y, w, h]}` or
 //! `{"frame": 5, "object": 1, "points": [[x, y, label], ...]}` (label 1 object, 0
-//! background; a box and points may come together). Frames are 0-based indices
+//! background; a box and points may come together), or
+//! `{"frame": 0, "object": 2, "mask": "mask.png"}` (a binary PNG at frame size,
+//! nonzero = object; the path relative to the prompts file). Frames are 0-based indices
 //! into the frame sequence; objects are ids from 1 (0 is the background of
 //! palette masks).
 
@@ -16,8 +18,11 @@ pub struct PromptSpec {
     pub frame: usize,
     /// The object it is for.
     pub object: ObjectId,
-    /// Box and clicks in frame pixels.
+    /// Box and clicks in frame pixels (a mask prompt's mask once it is read).
     pub prompt: FramePrompt,
+    /// The mask file of a mask prompt, as written in the prompts file (read by
+    /// the caller, who knows where relative paths start).
+    pub mask_file: Option<std::path::PathBuf>,
 }
 
 /// A prompts file that cannot be used; the message names the entry and what is wrong.
@@ -50,14 +55,9 @@ pub fn parse_prompts(text: &str) -> Result<Vec<PromptSpec>, PromptsError> {
         for k in obj.keys() {
             if !matches!(k.as_str(), "frame" | "object" | "box" | "points" | "mask") {
                 return Err(at(format!(
-                    "unknown key {k:?} (expected frame, object, box, points)"
+                    "unknown key {k:?} (expected frame, object, box, points, mask)"
                 )));
             }
-        }
-        if obj.contains_key("mask") {
-            return Err(at(
-                "mask prompts are not supported yet: give a box or points".into(),
-            ));
         }
         let frame = obj
             .get("frame")
@@ -107,8 +107,20 @@ pub fn parse_prompts(text: &str) -> Result<Vec<PromptSpec>, PromptsError> {
                 });
             }
         }
-        if prompt.bbox.is_none() && prompt.points.is_empty() {
-            return Err(at("give a \"box\" or at least one of \"points\"".into()));
+        let mask_file = match obj.get("mask") {
+            None => None,
+            Some(serde_json::Value::String(f)) if !f.is_empty() => {
+                if prompt.bbox.is_some() || !prompt.points.is_empty() {
+                    return Err(at(
+                        "a \"mask\" comes alone: put the box or points in another prompt".into(),
+                    ));
+                }
+                Some(std::path::PathBuf::from(f))
+            }
+            Some(_) => return Err(at("\"mask\" must be the path of a PNG file".into())),
+        };
+        if prompt.bbox.is_none() && prompt.points.is_empty() && mask_file.is_none() {
+            return Err(at("give a \"box\", \"points\" or a \"mask\"".into()));
         }
         if out.iter().any(|p| p.frame == frame && p.object == object) {
             return Err(at(format!(
@@ -119,6 +131,7 @@ pub fn parse_prompts(text: &str) -> Result<Vec<PromptSpec>, PromptsError> {
             frame,
             object,
             prompt,
+            mask_file,
         });
     }
     Ok(out)
@@ -152,6 +165,11 @@ mod tests {
         assert_eq!(p[1].frame, 5);
         assert_eq!(p[1].prompt.points[1].label, PointLabel::Negative);
         assert_eq!(p[2].prompt.num_points(), 3);
+        let m = parse_prompts(r#"[{"frame": 2, "object": 3, "mask": "masks/a.png"}]"#).unwrap();
+        assert_eq!(
+            m[0].mask_file.as_deref(),
+            Some(std::path::Path::new("masks/a.png"))
+        );
     }
 
     #[test]
@@ -190,13 +208,14 @@ mod tests {
                 "point 1",
             ),
             (r#"[{"frame": 0, "object": 1, "points": []}]"#, "give a"),
+            (r#"[{"frame": 0, "object": 1, "mask": 3}]"#, "path of a PNG"),
+            (
+                r#"[{"frame": 0, "object": 1, "mask": "m.png", "box": [1,2,3,4]}]"#,
+                "comes alone",
+            ),
             (
                 r#"[{"frame": 0, "object": 1, "bx": [1,2,3,4]}]"#,
                 "unknown key \"bx\"",
-            ),
-            (
-                r#"[{"frame": 0, "object": 1, "mask": "m.png"}]"#,
-                "mask prompts",
             ),
             (
                 r#"[{"frame": 0, "object": 1, "box": [1,2,3,4]}, {"frame": 0, "object": 1, "points": [[1,1,1]]}]"#,

@@ -331,6 +331,7 @@ pub fn with_center_click(prompt: &FramePrompt) -> FramePrompt {
                 y: (b.y + b.h / 2.0).floor(),
                 label: PointLabel::Positive,
             }],
+            mask: None,
         },
         _ => prompt.clone(),
     }
@@ -762,6 +763,12 @@ impl ObjectTrack<'_> {
         prompt: &FramePrompt,
     ) -> Result<FrameResult> {
         let size = ctx.model.config().image_size;
+        if let Some(mask) = prompt.mask_input(size, ctx.device)? {
+            let cand = ctx
+                .model
+                .mask_candidates(feats, &mask, ctx.config.min_obj_score_logits)?;
+            return self.keep_prompted(ctx, idx, feats, &cand, 0, Vec::new());
+        }
         let (w, h) = ctx.size;
         let prompts = prompt.to_model_prompts(w, h, size, ctx.device)?;
         let query = FrameQuery::prompted(&prompts, prompt.num_points())
@@ -825,6 +832,10 @@ impl ObjectTrack<'_> {
             *slot = clock.elapsed().as_secs_f64();
             clock = Instant::now();
         };
+        if let Some(prompt) = correction.filter(|p| p.mask.is_some()) {
+            // a mask is the frame's output whatever the memories say
+            return self.start(ctx, idx, feats, prompt);
+        }
         let sel = self.memory_policy.select(idx, &self.bank);
         let mut memories = Vec::with_capacity(sel.memories.len());
         for &(f, t_pos) in &sel.memories {

@@ -30,7 +30,10 @@ fn crafted() -> Vec<(&'static str, Vec<u8>)> {
             "deep_nesting.json",
             format!("{}{}", "[".repeat(200), "]".repeat(200)).into_bytes(),
         ),
-        ("mask.json", br#"[{"frame": 0, "object": 1, "mask": "m.png"}]"#.to_vec()),
+        (
+            "mask.json",
+            br#"[{"frame": 0, "object": 1, "mask": "m.png"}]"#.to_vec(),
+        ),
         ("empty_list.json", b"[]".to_vec()),
     ]
 }
@@ -42,8 +45,23 @@ fn fuzz_prompts_files() {
         .map(|(_, b)| b)
         .collect();
     let tokens = [
-        "\"frame\"", "\"object\"", "\"box\"", "\"points\"", "[", "]", "{", "}", ",", ":", "-1",
-        "1e309", "NaN", "0", "256", "null", "\"",
+        "\"frame\"",
+        "\"object\"",
+        "\"box\"",
+        "\"points\"",
+        "[",
+        "]",
+        "{",
+        "}",
+        ",",
+        ":",
+        "-1",
+        "1e309",
+        "NaN",
+        "0",
+        "256",
+        "null",
+        "\"",
     ];
     let report = Fuzzer::new("prompts", 50_000).run_with(
         &seeds,
@@ -58,7 +76,9 @@ fn fuzz_prompts_files() {
                     for (i, p) in prompts.iter().enumerate() {
                         assert!((1..=MAX_OBJECT_ID).contains(&p.object));
                         if let Some(b) = p.prompt.bbox {
-                            assert!(b.xywh().iter().all(|v| v.is_finite()) && b.w > 0.0 && b.h > 0.0);
+                            assert!(
+                                b.xywh().iter().all(|v| v.is_finite()) && b.w > 0.0 && b.h > 0.0
+                            );
                         }
                         assert!(p.prompt.bbox.is_some() || !p.prompt.points.is_empty());
                         for q in &p.prompt.points {

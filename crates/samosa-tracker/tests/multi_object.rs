@@ -144,6 +144,7 @@ fn a_correction_becomes_a_conditioning_frame() {
             y: 173.0,
             label: PointLabel::Positive,
         }],
+        mask: None,
     };
     t.add_prompt(2, 1, click).unwrap();
     let r = t.step(&frame(2)).unwrap();
@@ -241,6 +242,7 @@ fn a_clip_backward_mirrors_it_forward() {
         frame: FRAMES - 1,
         object: 1,
         prompt: prompt.clone(),
+        mask_file: None,
     }];
     let done = track_clip(
         &mut t,
@@ -270,6 +272,7 @@ fn a_clip_backward_mirrors_it_forward() {
         frame: FRAMES,
         object: 4,
         prompt,
+        mask_file: None,
     }];
     let e = track_clip(
         &mut t,

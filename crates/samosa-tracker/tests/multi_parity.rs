@@ -5,8 +5,9 @@
 //! objects 1 and 2 boxed on frame 0, object 3 boxed on frame 6, a click correcting
 //! object 1 on frame 4; then, from a fresh start, the same kind of prompts
 //! propagated backward from frame 11 (object 3 on frame 5, the correction on
-//! frame 7). Per frame and object: mask logits within 1e-3 relative max error, the
-//! object pointer too, the same presence decision and box IoU ≥ 0.99.
+//! frame 7); and mask prompts. Per frame and object: mask logits within 1e-3
+//! relative max error, the object pointer too, the same presence decision and box
+//! IoU ≥ 0.99.
 
 use candle_core::{DType, Device};
 use sam2::{FramePrompt, PointLabel, PromptPoint, Sam2Config, Sam2VideoModel, Variant};
@@ -19,13 +20,30 @@ const FRAMES: usize = 12;
 const TOL: f64 = 1e-3;
 const OBJ_BIAS: (&str, f32) = ("sam_mask_decoder.pred_obj_score_head.layers.2.bias", 3.0);
 
-fn prompts(meta: &serde_json::Value) -> Vec<PromptSpec> {
+fn prompts(fx: &Fixture, meta: &serde_json::Value) -> Vec<PromptSpec> {
     meta["prompts"]
         .as_array()
         .unwrap()
         .iter()
-        .map(|p| {
+        .enumerate()
+        .map(|(k, p)| {
             let mut prompt = FramePrompt::default();
+            if p.get("mask").is_some() {
+                let m = fx.whole(&format!("mask{k}"));
+                let (h, w) = m.dims2().unwrap();
+                prompt.mask = Some(sam2::FrameMask {
+                    width: w,
+                    height: h,
+                    pixels: m
+                        .flatten_all()
+                        .unwrap()
+                        .to_vec1::<u8>()
+                        .unwrap()
+                        .into_iter()
+                        .map(|v| v > 0)
+                        .collect(),
+                });
+            }
             if let Some(b) = p["box"].as_array() {
                 let v: Vec<f64> = b.iter().map(|x| x.as_f64().unwrap()).collect();
                 prompt.bbox = Some(BBox::new(v[0], v[1], v[2], v[3]));
@@ -53,6 +71,7 @@ fn prompts(meta: &serde_json::Value) -> Vec<PromptSpec> {
                 frame: p["frame"].as_u64().unwrap() as usize,
                 object: p["object"].as_u64().unwrap() as u32,
                 prompt,
+                mask_file: None,
             }
         })
         .collect()
@@ -68,28 +87,38 @@ fn scalar(fx: &Fixture, key: &str) -> f32 {
         .unwrap()[0]
 }
 
-fn run(fx: &Fixture, model: &Sam2VideoModel, tag: &str, meta: &serde_json::Value) {
+fn run(fx: &Fixture, model: &Sam2VideoModel, tag: &str, meta: &serde_json::Value, frames: usize) {
     let config = TrackerConfig {
         fill_hole_area: 0,
-        num_frames: Some(FRAMES),
+        num_frames: Some(frames),
         ..TrackerConfig::default()
     };
     let mut tracker = Tracker::sam21(model, config);
     let dir = shared_data_dir().join("sequences/otb/Crossing/img");
     let reverse = meta["reverse"].as_bool().unwrap();
-    let prompts = prompts(meta);
+    let prompts = prompts(fx, meta);
+    let objects = {
+        let mut ids: Vec<u32> = prompts.iter().map(|p| p.object).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        ids
+    };
     let mut seen = Vec::new();
     let mut worst: f64 = 0.0;
     let done = track_clip(
         &mut tracker,
-        FRAMES,
+        frames,
         &prompts,
         reverse,
         |i| -> Result<_, TrackerError> {
             Ok(samosa_frames::read_image(&dir.join(format!("{:04}.jpg", i + 1))).unwrap())
         },
         |t, results| {
-            assert_eq!(results.len(), 3, "frame {t}: every object has a result");
+            assert_eq!(
+                results.len(),
+                objects.len(),
+                "frame {t}: every object has a result"
+            );
             for r in results {
                 let o = r.object;
                 let name = format!("{tag}.o{o}.f{t}");
@@ -122,13 +151,13 @@ fn run(fx: &Fixture, model: &Sam2VideoModel, tag: &str, meta: &serde_json::Value
         },
     )
     .unwrap();
-    assert_eq!(done, FRAMES);
-    assert_eq!(seen.len(), 3 * FRAMES);
+    assert_eq!(done, frames);
+    assert_eq!(seen.len(), objects.len() * frames);
     // the object pointers each frame left (the bank counts frames in propagation order)
-    for o in 1..=3u32 {
+    for &o in &objects {
         let bank = tracker.bank_of(o).unwrap();
-        for t in 0..FRAMES {
-            let step = if reverse { FRAMES - 1 - t } else { t };
+        for t in 0..frames {
+            let step = if reverse { frames - 1 - t } else { t };
             let rec = bank
                 .get(step)
                 .unwrap_or_else(|| panic!("{tag} object {o} frame {t} stored"));
@@ -154,6 +183,23 @@ fn three_objects_a_correction_and_reverse_match_the_reference_video_predictor() 
         seeded_var_builder_with(2024, &[OBJ_BIAS], &dev),
     )
     .unwrap();
-    run(&fx, &model, "forward", &meta["forward"]);
-    run(&fx, &model, "reverse", &meta["reverse"]);
+    run(&fx, &model, "forward", &meta["forward"], FRAMES);
+    run(&fx, &model, "reverse", &meta["reverse"], FRAMES);
+}
+
+/// Mask prompts (`add_new_mask`): object 2 given as an ellipse on frame 0 beside
+/// object 1's box, then a box-shaped mask replacing object 1's tracked mask on
+/// frame 3, 6 frames (`tools/fixtures_multi.py --masks`).
+#[test]
+fn mask_prompts_match_the_reference_video_predictor() {
+    let fx = Fixture::load(fixtures_dir().join("video_tiny_crossing6_masks.safetensors"));
+    let meta_bytes = fx.whole("prompts.json").to_vec1::<u8>().unwrap();
+    let meta: serde_json::Value = serde_json::from_slice(&meta_bytes).unwrap();
+    let dev = Device::Cpu;
+    let model = Sam2VideoModel::new(
+        &Sam2Config::official(Variant::Tiny),
+        seeded_var_builder_with(2024, &[OBJ_BIAS], &dev),
+    )
+    .unwrap();
+    run(&fx, &model, "masks", &meta["masks"], 6);
 }

@@ -122,7 +122,31 @@ fn read_prompts(path: &Path) -> Result<Vec<PromptSpec>> {
     }
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    parse_prompts(&text).with_context(|| format!("--prompts {}", path.display()))
+    let mut prompts =
+        parse_prompts(&text).with_context(|| format!("--prompts {}", path.display()))?;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    for p in &mut prompts {
+        if let Some(f) = &p.mask_file {
+            let file = dir.join(f);
+            let img = image::open(&file)
+                .with_context(|| {
+                    format!(
+                        "--prompts {}: the mask of object {} on frame {}: {}",
+                        path.display(),
+                        p.object,
+                        p.frame,
+                        file.display()
+                    )
+                })?
+                .into_luma8();
+            p.prompt.mask = Some(sam2::FrameMask {
+                width: img.width() as usize,
+                height: img.height() as usize,
+                pixels: img.pixels().map(|v| v.0[0] > 0).collect(),
+            });
+        }
+    }
+    Ok(prompts)
 }
 
 pub(super) fn run(args: Args) -> Result<()> {
@@ -156,6 +180,7 @@ pub(super) fn run(args: Args) -> Result<()> {
             frame: 0,
             object: 1,
             prompt: sam2::FramePrompt::from_box(args.input.first_box()?),
+            mask_file: None,
         }],
     };
     let input = args
