@@ -51,6 +51,36 @@ fn stored_state_is_bounded() {
 }
 
 #[test]
+fn each_objects_state_is_bounded() {
+    // two objects, a third added on frame 30 and corrected on frame 60: every bank
+    // stops growing at its window plus its conditioning frames
+    let model = Sam2VideoModel::new(&micro_config(), seeded_var_builder(7, &Device::Cpu)).unwrap();
+    let mut tracker = Tracker::sam21(&model, TrackerConfig::default());
+    let b = |x: f64| FramePrompt::from_box(BBox::new(x, 16.0, 12.0, 14.0));
+    tracker
+        .init_objects(&frame(0), &[(1, b(10.0)), (2, b(40.0))])
+        .unwrap();
+    tracker.add_prompt(30, 3, b(20.0)).unwrap();
+    tracker.add_prompt(60, 3, b(25.0)).unwrap();
+    let mut at_100 = Vec::new();
+    for i in 1..200 {
+        let rs = tracker.step_all(&frame(i)).unwrap();
+        assert_eq!(rs.len(), if i < 30 { 2 } else { 3 });
+        if i == 100 {
+            at_100 = (1..=3)
+                .map(|o| tracker.bank_of(o).unwrap().tensor_bytes())
+                .collect();
+        }
+    }
+    for (k, o) in (1..=3u32).enumerate() {
+        let bank = tracker.bank_of(o).unwrap();
+        assert!(bank.tensor_bytes() <= at_100[k], "object {o}");
+        let conditioning = if o == 3 { 2 } else { 1 };
+        assert_eq!(bank.len(), 15 + conditioning, "object {o}");
+    }
+}
+
+#[test]
 fn frames_of_another_size_and_steps_before_init_are_errors() {
     let model = Sam2VideoModel::new(&micro_config(), seeded_var_builder(7, &Device::Cpu)).unwrap();
     let mut tracker = Tracker::sam21(&model, TrackerConfig::default());
