@@ -122,7 +122,7 @@ struct ZipArgs {
     /// The TrackingNet TEST folder (anno/ and frames/).
     #[arg(long)]
     root: PathBuf,
-    /// Folder of <seq>.txt results.
+    /// Folder of SEQUENCE.txt results.
     #[arg(long)]
     results: PathBuf,
     /// The zip file to write.

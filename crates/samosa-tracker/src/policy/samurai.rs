@@ -18,7 +18,7 @@ use samosa_mp::{KalmanFilter, MotionPredictor};
 /// As in SAMURAI's code, an empty chosen mask is fed to the filter as the
 /// `0,0,0,0` box (measured `[0, 0, 0, 1]`) when its S_IoU passes; the filter's
 /// box is then taken as SAMURAI takes it, with signed width and height
-/// ([`samurai_iou`]).
+/// (`samurai_iou` in this module).
 pub struct SamuraiMask {
     kf_score_weight: f64,
     stable_frames_threshold: usize,
