@@ -2,7 +2,11 @@
 at tiny/1024² with seeded weights on Crossing frames, and per-module times once the
 memory bank is full; the counterpart of `cargo bench -p samosa-tracker --bench track_step`.
     /work/venv/sam2ref/bin/python tools/bench_reference_track.py [frames] [--bf16] [--threads N]
-        [--device cuda] [--frames-dir DIR]
+        [--objects N] [--device cuda] [--frames-dir DIR]
+
+`--objects N` prompts N objects on frame 0 (the boxes of `benches/multi_object.rs`) and
+reports the per-frame time of `propagate_in_video` over frames 8 on, the counterpart of
+`cargo bench -p samosa-tracker --bench multi_object`.
 
 `--bf16` runs under `torch.autocast(device, dtype=torch.bfloat16)`, as SAM 2's README runs
 the model (oneDNN then uses AMX or AVX512-BF16 where the CPU has them; tensor cores on a
@@ -31,11 +35,13 @@ def option(name, default):
 
 
 THREADS = int(option("--threads", 2))
+OBJECTS = int(option("--objects", 1))
 DEVICE = option("--device", "cpu")
+BOXES = [(205, 151, 17, 50), (40, 120, 60, 90), (280, 60, 50, 70), (120, 20, 40, 40)]
 torch.set_num_threads(THREADS)
 torch.set_grad_enabled(False)
 CROSSING = option("--frames-dir", os.path.join(HERE, "../../shared/data/sequences/otb/Crossing/img"))
-OPTIONS_WITH_VALUES = ("--threads", "--device", "--frames-dir")
+OPTIONS_WITH_VALUES = ("--threads", "--objects", "--device", "--frames-dir")
 
 
 def synchronize():
@@ -78,7 +84,8 @@ def main():
         for i in range(frames):
             os.symlink(os.path.abspath(os.path.join(CROSSING, f"{i % available + 1:04d}.jpg")), os.path.join(d, f"{i:05d}.jpg"))
         state = p.init_state(video_path=d)
-        p.add_new_points_or_box(state, frame_idx=0, obj_id=1, box=np.array([205, 151, 222, 201], dtype=np.float32))
+        for k, (x, y, w, h) in enumerate(BOXES[:OBJECTS]):
+            p.add_new_points_or_box(state, frame_idx=0, obj_id=k + 1, box=np.array([x, y, x + w, y + h], dtype=np.float32))
         t = time.perf_counter()
         per_frame = []
         with autocast:
@@ -87,6 +94,10 @@ def main():
                 now = time.perf_counter()
                 per_frame.append(now - t)
                 t = now
+    if OBJECTS > 1 or "--objects" in sys.argv:
+        timed_frames = sorted(per_frame[8:])
+        print(f"{OBJECTS} object(s): propagate_in_video per frame from frame 8: median "
+              f"{timed_frames[len(timed_frames) // 2]:.3f} s over {len(timed_frames)} frames")
     full = sorted(per_frame[17:])
     where = torch.cuda.get_device_name() if DEVICE.startswith("cuda") else f"CPU capability {torch.backends.cpu.get_cpu_capability()}"
     print(f"torch {torch.__version__}, {DEVICE}, {torch.get_num_threads()} threads, {'bf16 autocast' if bf16 else 'f32'}, {where}")

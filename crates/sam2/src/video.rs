@@ -54,6 +54,9 @@ pub struct FrameCandidates {
     pub single_mask_stability: Option<f32>,
     /// The memory-conditioned image feature the decoder read, `[1, 256, 64, 64]`.
     pub conditioned_feature: Tensor,
+    /// The object pointer when the frame fixes it (a mask prompt); else
+    /// [`Sam2VideoModel::commit`] takes it from the chosen candidate's token.
+    pub obj_ptr: Option<Tensor>,
 }
 
 impl FrameCandidates {
@@ -71,6 +74,81 @@ impl FrameCandidates {
     /// Whether the object counts as present (score above the gate).
     pub fn object_present(&self) -> bool {
         self.object_score_logit > self.min_obj_score_logits
+    }
+}
+
+/// What one frame is decoded from, besides its image features: the reference's
+/// `is_init_cond_frame`, point inputs (and previous mask logits) and the memories
+/// and pointers a policy picked.
+#[derive(Debug, Clone, Copy)]
+pub struct FrameQuery<'a> {
+    /// Model prompts and their number of points as the multimask rule counts them
+    /// (a box counts two); a correction also carries the frame's tracked mask logits
+    /// in [`Prompts::masks`] (`prev_sam_mask_logits`, clamped to ±32).
+    pub prompt: Option<(&'a Prompts, usize)>,
+    /// The frame starts the object: no memory, `no_mem_embed` added (an object's
+    /// first prompted frame). Corrections and tracked frames attend to memories.
+    pub is_init: bool,
+    /// The spatial memories attended to (ignored when `is_init`).
+    pub memories: &'a [SpatialMemory],
+    /// The object pointers attended to (ignored when `is_init`).
+    pub pointers: &'a [ObjectPointer],
+    /// The video length when known (normalizes the pointers' temporal encoding).
+    pub num_frames: Option<usize>,
+    /// Presence gate on the object-score logit (SAM 2.1: 0; SAMURAI, SAMOSA: −1).
+    pub min_obj_score_logits: f32,
+}
+
+impl<'a> FrameQuery<'a> {
+    /// An object's first prompted frame (no memory).
+    pub fn prompted(prompts: &'a Prompts, num_points: usize) -> Self {
+        Self {
+            prompt: Some((prompts, num_points)),
+            is_init: true,
+            memories: &[],
+            pointers: &[],
+            num_frames: None,
+            min_obj_score_logits: 0.0,
+        }
+    }
+
+    /// A tracked frame attending to `memories` and `pointers`.
+    pub fn tracked(memories: &'a [SpatialMemory], pointers: &'a [ObjectPointer]) -> Self {
+        Self {
+            prompt: None,
+            is_init: false,
+            memories,
+            pointers,
+            num_frames: None,
+            min_obj_score_logits: 0.0,
+        }
+    }
+
+    /// A prompt correcting a tracked frame: memory-conditioned, with the clicks and
+    /// the frame's mask logits (as `add_new_points_or_box` on a tracked frame).
+    pub fn corrected(
+        prompts: &'a Prompts,
+        num_points: usize,
+        memories: &'a [SpatialMemory],
+        pointers: &'a [ObjectPointer],
+    ) -> Self {
+        Self {
+            prompt: Some((prompts, num_points)),
+            ..Self::tracked(memories, pointers)
+        }
+    }
+
+    /// With the video length.
+    pub fn with_num_frames(self, num_frames: Option<usize>) -> Self {
+        Self { num_frames, ..self }
+    }
+
+    /// With a presence gate.
+    pub fn with_min_obj_score_logits(self, min_obj_score_logits: f32) -> Self {
+        Self {
+            min_obj_score_logits,
+            ..self
+        }
     }
 }
 
@@ -174,7 +252,8 @@ impl Sam2VideoModel {
     ///   policy chose them; always multimask (`multimask_output_for_tracking`).
     ///
     /// `num_frames`: the video length when known (normalizes the pointers' temporal
-    /// encoding, as the reference does with the whole video's length).
+    /// encoding, as the reference does with the whole video's length). See
+    /// [`Self::frame_candidates`] for corrections and SAMURAI's presence gate.
     pub fn candidates(
         &self,
         features: &ImageFeatures,
@@ -183,53 +262,41 @@ impl Sam2VideoModel {
         pointers: &[ObjectPointer],
         num_frames: Option<usize>,
     ) -> Result<FrameCandidates> {
-        self.candidates_gated(features, prompt, memories, pointers, num_frames, 0.0)
+        let query = match prompt {
+            Some((p, n)) => FrameQuery::prompted(p, n),
+            None => FrameQuery::tracked(memories, pointers),
+        };
+        self.frame_candidates(features, &query.with_num_frames(num_frames))
     }
 
-    /// [`Self::candidates`] with the object-presence threshold of SAMURAI's
-    /// `min_obj_score_logits` (SAM 2.1: 0).
-    pub fn candidates_gated(
+    /// The candidates of one frame as `query` describes it (`SAM2Base._track_step`
+    /// up to the SAM heads).
+    pub fn frame_candidates(
         &self,
         features: &ImageFeatures,
-        prompt: Option<(&Prompts, usize)>,
-        memories: &[SpatialMemory],
-        pointers: &[ObjectPointer],
-        num_frames: Option<usize>,
-        min_obj_score_logits: f32,
+        query: &FrameQuery,
     ) -> Result<FrameCandidates> {
         with_precision(self.config().precision, || {
-            self.candidates_inner(
-                features,
-                prompt,
-                memories,
-                pointers,
-                num_frames,
-                min_obj_score_logits,
-            )
+            self.candidates_inner(features, query)
         })
     }
 
     fn candidates_inner(
         &self,
         features: &ImageFeatures,
-        prompt: Option<(&Prompts, usize)>,
-        memories: &[SpatialMemory],
-        pointers: &[ObjectPointer],
-        num_frames: Option<usize>,
-        min_obj_score_logits: f32,
+        query: &FrameQuery,
     ) -> Result<FrameCandidates> {
-        let is_init = prompt.is_some();
         let pix = self.memory.condition_on_memory(
             &self.memory_attention,
             &features.vision_features,
             &features.vision_pos_enc,
-            is_init,
-            memories,
-            pointers,
-            num_frames,
+            query.is_init,
+            query.memories,
+            query.pointers,
+            query.num_frames,
         )?;
         let empty = Prompts::default();
-        let (prompts, num_points) = match prompt {
+        let (prompts, num_points) = match query.prompt {
             Some((p, n)) => (p, n),
             None => (&empty, 0),
         };
@@ -249,11 +316,13 @@ impl Sam2VideoModel {
                 prompts.clone()
             };
         let all = self.image.decode(&pix, features, &prompts)?;
-        let multimask = !is_init || num_points <= 1;
+        // `_use_multimask`: at most one click (tracked frames have none), on prompted
+        // and, with `multimask_output_for_tracking` (every SAM 2.1 model), tracked frames
+        let multimask = num_points <= 1;
         let sel = self.image.mask_decoder.select_outputs(&all, multimask)?;
         let object_score_logit = all.object_score_logits.flatten_all()?.to_vec1::<f32>()?[0];
         let mut low_res = sel.masks;
-        if object_score_logit <= min_obj_score_logits {
+        if object_score_logit <= query.min_obj_score_logits {
             low_res = Tensor::full(NO_OBJ_SCORE, low_res.shape(), &dev)?;
         }
         let single_mask_stability = if multimask {
@@ -273,9 +342,84 @@ impl Sam2VideoModel {
             multimask,
             low_res,
             object_score_logit,
-            min_obj_score_logits,
+            min_obj_score_logits: query.min_obj_score_logits,
             single_mask_stability,
             conditioned_feature: pix,
+            obj_ptr: None,
+        })
+    }
+
+    /// A frame prompted with a mask, `mask_input` `[1, 1, S, S]` of 0/1 at the model
+    /// size ([`crate::FramePrompt::mask_input`]): the mask is the output
+    /// (`_use_mask_as_output`, SAM 2.1's `use_mask_input_as_output_without_sam`):
+    /// logits ±10 reduced to 256² (bilinear, antialiased), predicted IoU 1, object
+    /// score +10 if any pixel is set (else −10), and the object pointer from the SAM
+    /// heads on the unconditioned features with the mask (`mask_downsample`) as
+    /// dense prompt; one candidate. No memory is read, on any frame.
+    pub fn mask_candidates(
+        &self,
+        features: &ImageFeatures,
+        mask_input: &Tensor,
+        min_obj_score_logits: f32,
+    ) -> Result<FrameCandidates> {
+        with_precision(self.config().precision, || {
+            self.mask_candidates_inner(features, mask_input, min_obj_score_logits)
+        })
+    }
+
+    fn mask_candidates_inner(
+        &self,
+        features: &ImageFeatures,
+        mask_input: &Tensor,
+        min_obj_score_logits: f32,
+    ) -> Result<FrameCandidates> {
+        let (_, _, mh, mw) = mask_input.dims4()?;
+        let dev = mask_input.device().clone();
+        let high = mask_input.affine(20.0, -10.0)?;
+        let low = crate::postprocess::resize_bilinear_antialias(
+            &high.flatten_all()?.to_vec1::<f32>()?,
+            mw,
+            mh,
+            mw / 4,
+            mh / 4,
+        );
+        let low_res = Tensor::from_vec(low, (1, 1, mh / 4, mw / 4), &dev)?;
+        let prompts = Prompts {
+            points: Some((
+                Tensor::zeros((1, 1, 2), DType::F32, &dev)?,
+                Tensor::full(-1f32, (1, 1), &dev)?,
+            )),
+            boxes: None,
+            masks: Some(self.memory.mask_downsample(mask_input)?),
+        };
+        let pix = features.vision_features.clone();
+        let all = self.image.decode(&pix, features, &prompts)?;
+        let token = all.mask_tokens_out.narrow(1, 0, 1)?.squeeze(1)?;
+        let sam_score = all.object_score_logits.reshape((1, 1))?;
+        let appearing = mask_input
+            .max_keepdim(3)?
+            .flatten_all()?
+            .max(0)?
+            .to_scalar::<f32>()?
+            > 0.0;
+        let object_score_logit = if appearing { 10.0 } else { -10.0 };
+        // gated by the SAM heads' own object score, then by the mask's presence
+        let obj_ptr = if appearing {
+            self.memory.object_pointer(&token, &sam_score)?
+        } else {
+            self.memory
+                .object_pointer(&token, &Tensor::new(&[[-10f32]], &dev)?)?
+        };
+        Ok(FrameCandidates {
+            all,
+            multimask: false,
+            iou: vec![1.0],
+            low_res,
+            object_score_logit,
+            min_obj_score_logits,
+            single_mask_stability: None,
+            conditioned_feature: pix,
+            obj_ptr: Some(obj_ptr),
         })
     }
 
@@ -337,7 +481,10 @@ impl Sam2VideoModel {
             &[[cand.object_score_logit - cand.min_obj_score_logits]],
             token.device(),
         )?;
-        let obj_ptr = self.memory.object_pointer(&token, &gated)?;
+        let obj_ptr = match &cand.obj_ptr {
+            Some(p) => p.clone(),
+            None => self.memory.object_pointer(&token, &gated)?,
+        };
         let mem_src = memory_mask.unwrap_or(&low_res);
         let size = self.config().image_size;
         let high_res = crate::postprocess::upsample_logits(mem_src, size)?;

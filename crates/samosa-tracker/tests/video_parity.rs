@@ -71,7 +71,7 @@ fn track_and_compare() {
             tracker.step(&frame).unwrap()
         };
         let rec = if t == 0 {
-            tracker.bank().prompted.as_ref().unwrap()
+            tracker.bank().prompted().unwrap()
         } else {
             tracker.bank().get(t).unwrap()
         };
