@@ -12,8 +12,9 @@ the SAM modules are replaced by the stream:
   to 256 channels) as the top-level feature (no_mem_embed is zeroed, so the
   prompted frame's memory-free feature is the stream's map);
 - memory attention: returns the stream frame's feature map, and reads which
-  frames' memories it was given (the memory encoder writes frame+1 into every
-  value of a frame's memory; no_obj_embed_spatial is zeroed);
+  frames' memories it was given (the memory encoder writes frame+1 into a
+  frame's memory, in base 256 over two channels so that the predictor's
+  bfloat16 storage keeps it exact; no_obj_embed_spatial is zeroed);
 - mask decoder: the stream's candidate logits, predicted IoUs and object logit
   (output token i carries the value i+1, so the chosen candidate is read from
   the token that reaches obj_ptr_proj).
@@ -193,12 +194,17 @@ def main():
 
     model.track_step = track_step
 
-    # memory encoder: each value of frame f's memory is f+1
+    # memory encoder: frame f's memory holds f+1 in base 256, channel 0 the low
+    # digit and channel 1 the high one, in every position. The video predictor
+    # stores memories in bfloat16 (8-bit mantissa, integers exact only up to
+    # 256), so a plain f+1 would merge frames past 256.
     mem_dim = model.mem_dim
 
     class MemEnc(torch.nn.Module):
         def forward(self, pix_feat, masks, skip_mask_sigmoid=False):
-            v = torch.full((1, mem_dim, fs, fs), float(cur["frame"] + 1))
+            lo, hi = divmod(cur["frame"] + 1, 256)[::-1]
+            v = torch.zeros((1, mem_dim, fs, fs))
+            v[:, 0], v[:, 1] = float(lo), float(hi)
             return {"vision_features": v, "vision_pos_enc": [torch.zeros(1, mem_dim, fs, fs)]}
 
     model.memory_encoder = MemEnc()
@@ -206,9 +212,10 @@ def main():
     class MemAttn(torch.nn.Module):
         def forward(self, curr, curr_pos, memory, memory_pos, num_obj_ptr_tokens=0, **k):
             n = memory.shape[0] - num_obj_ptr_tokens
-            spatial = memory[:n, 0, 0].view(-1, fs * fs)
-            ids = sorted({int(round(float(c[0]))) - 1 for c in spatial})
-            for c in spatial:
+            lo = memory[:n, 0, 0].view(-1, fs * fs).float()
+            hi = memory[:n, 0, 1].view(-1, fs * fs).float()
+            ids = sorted({int(round(float(l[0]))) + 256 * int(round(float(h[0]))) - 1 for l, h in zip(lo, hi)})
+            for c in (*lo, *hi):
                 assert torch.all(c == c[0]), "a memory is not one frame's"
             rec_of(cur["frame"])["memories"] = ids
             top = feature_map(frames[cur["frame"]]["feat"])
