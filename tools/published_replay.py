@@ -162,15 +162,21 @@ def main():
         return rec.setdefault(i, {"chosen": 0, "mp_box": None, "edrm_error": False,
                                   "edrm_recovered": False, "memories": [], "present": False})
 
-    # image encoder
+    # image encoder; the zero levels are allocated once (a quarter of the run's
+    # time went to allocating them per frame) and checked still zero at the end
+    zero_levels = {
+        "pos": [torch.zeros(1, 256, fs * 4, fs * 4), torch.zeros(1, 256, fs * 2, fs * 2),
+                torch.zeros(1, 256, fs, fs)],
+        "fpn": [torch.zeros(1, 32, fs * 4, fs * 4), torch.zeros(1, 64, fs * 2, fs * 2)],
+    }
+
     def forward_image(img_batch):
         f = cur["frame"]
         top = feature_map(frames[f]["feat"])
         return {
             "vision_features": top,
-            "vision_pos_enc": [torch.zeros(1, 256, fs * 4, fs * 4), torch.zeros(1, 256, fs * 2, fs * 2),
-                               torch.zeros(1, 256, fs, fs)],
-            "backbone_fpn": [torch.zeros(1, 32, fs * 4, fs * 4), torch.zeros(1, 64, fs * 2, fs * 2), top],
+            "vision_pos_enc": list(zero_levels["pos"]),
+            "backbone_fpn": list(zero_levels["fpn"]) + [top],
         }
 
     model.forward_image = forward_image
@@ -321,6 +327,7 @@ def main():
             y1, x1 = nz.max(axis=0).tolist()
             b = [x0, y0, x1 - x0, y1 - y0]
         out_boxes[frame_idx] = b
+    assert not any(bool(t.any()) for t in zero_levels["pos"] + zero_levels["fpn"]), "a zero level was written"
 
     os.makedirs(os.path.dirname(os.path.abspath(args.decisions)), exist_ok=True)
     with open(args.decisions, "w") as out:
