@@ -16,7 +16,9 @@ Run from the repository root after `cargo build -p samosa-cli` (the binary is
 WORK/streams/NAME.jsonl, WORK/pub/NAME.PRESET.jsonl (+ .log),
 WORK/ours/NAME.PRESET.jsonl, WORK/table.txt (per stream and preset),
 WORK/summary.md (per preset). Existing stream and published files are reused,
-so an interrupted run resumes (delete WORK/pub to rerun the published code).
+so an interrupted run resumes (delete WORK/pub to rerun the published code);
+our decisions are rerun unless newer than both the published file and the
+binary.
 
 Streams: NAME = SEQ_seedN_FRAMES, Anti-UAV410 sequences prefixed `uav_`
 (image size 640x512; LaSOT's is the trajectory's extent), made with
@@ -200,7 +202,9 @@ def main():
             if not os.path.exists(pub):
                 continue
             ours = os.path.join(a.work, "ours", f"{name}.{p}.jsonl")
-            rc = run([a.samosa, "replay", "--stream", os.path.join(a.work, "streams", name + ".jsonl"),
+            fresh = os.path.exists(ours) and os.path.getmtime(ours) > max(
+                os.path.getmtime(pub), os.path.getmtime(a.samosa))
+            rc = 0 if fresh else run([a.samosa, "replay", "--stream", os.path.join(a.work, "streams", name + ".jsonl"),
                       "--preset", p, "--decisions", ours])
             if rc:
                 failed.append((name, p + " (ours)"))
