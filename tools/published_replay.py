@@ -12,8 +12,9 @@ the SAM modules are replaced by the stream:
   to 256 channels) as the top-level feature (no_mem_embed is zeroed, so the
   prompted frame's memory-free feature is the stream's map);
 - memory attention: returns the stream frame's feature map, and reads which
-  frames' memories it was given (the memory encoder writes frame+1 into every
-  value of a frame's memory; no_obj_embed_spatial is zeroed);
+  frames' memories it was given (the memory encoder writes frame+1 into a
+  frame's memory, in base 256 over two channels so that the predictor's
+  bfloat16 storage keeps it exact; no_obj_embed_spatial is zeroed);
 - mask decoder: the stream's candidate logits, predicted IoUs and object logit
   (output token i carries the value i+1, so the chosen candidate is read from
   the token that reaches obj_ptr_proj).
@@ -161,15 +162,21 @@ def main():
         return rec.setdefault(i, {"chosen": 0, "mp_box": None, "edrm_error": False,
                                   "edrm_recovered": False, "memories": [], "present": False})
 
-    # image encoder
+    # image encoder; the zero levels are allocated once (a quarter of the run's
+    # time went to allocating them per frame) and checked still zero at the end
+    zero_levels = {
+        "pos": [torch.zeros(1, 256, fs * 4, fs * 4), torch.zeros(1, 256, fs * 2, fs * 2),
+                torch.zeros(1, 256, fs, fs)],
+        "fpn": [torch.zeros(1, 32, fs * 4, fs * 4), torch.zeros(1, 64, fs * 2, fs * 2)],
+    }
+
     def forward_image(img_batch):
         f = cur["frame"]
         top = feature_map(frames[f]["feat"])
         return {
             "vision_features": top,
-            "vision_pos_enc": [torch.zeros(1, 256, fs * 4, fs * 4), torch.zeros(1, 256, fs * 2, fs * 2),
-                               torch.zeros(1, 256, fs, fs)],
-            "backbone_fpn": [torch.zeros(1, 32, fs * 4, fs * 4), torch.zeros(1, 64, fs * 2, fs * 2), top],
+            "vision_pos_enc": list(zero_levels["pos"]),
+            "backbone_fpn": list(zero_levels["fpn"]) + [top],
         }
 
     model.forward_image = forward_image
@@ -193,12 +200,17 @@ def main():
 
     model.track_step = track_step
 
-    # memory encoder: each value of frame f's memory is f+1
+    # memory encoder: frame f's memory holds f+1 in base 256, channel 0 the low
+    # digit and channel 1 the high one, in every position. The video predictor
+    # stores memories in bfloat16 (8-bit mantissa, integers exact only up to
+    # 256), so a plain f+1 would merge frames past 256.
     mem_dim = model.mem_dim
 
     class MemEnc(torch.nn.Module):
         def forward(self, pix_feat, masks, skip_mask_sigmoid=False):
-            v = torch.full((1, mem_dim, fs, fs), float(cur["frame"] + 1))
+            lo, hi = divmod(cur["frame"] + 1, 256)[::-1]
+            v = torch.zeros((1, mem_dim, fs, fs))
+            v[:, 0], v[:, 1] = float(lo), float(hi)
             return {"vision_features": v, "vision_pos_enc": [torch.zeros(1, mem_dim, fs, fs)]}
 
     model.memory_encoder = MemEnc()
@@ -206,9 +218,10 @@ def main():
     class MemAttn(torch.nn.Module):
         def forward(self, curr, curr_pos, memory, memory_pos, num_obj_ptr_tokens=0, **k):
             n = memory.shape[0] - num_obj_ptr_tokens
-            spatial = memory[:n, 0, 0].view(-1, fs * fs)
-            ids = sorted({int(round(float(c[0]))) - 1 for c in spatial})
-            for c in spatial:
+            lo = memory[:n, 0, 0].view(-1, fs * fs).float()
+            hi = memory[:n, 0, 1].view(-1, fs * fs).float()
+            ids = sorted({int(round(float(l[0]))) + 256 * int(round(float(h[0]))) - 1 for l, h in zip(lo, hi)})
+            for c in (*lo, *hi):
                 assert torch.all(c == c[0]), "a memory is not one frame's"
             rec_of(cur["frame"])["memories"] = ids
             top = feature_map(frames[cur["frame"]]["feat"])
@@ -314,6 +327,7 @@ def main():
             y1, x1 = nz.max(axis=0).tolist()
             b = [x0, y0, x1 - x0, y1 - y0]
         out_boxes[frame_idx] = b
+    assert not any(bool(t.any()) for t in zero_levels["pos"] + zero_levels["fpn"]), "a zero level was written"
 
     os.makedirs(os.path.dirname(os.path.abspath(args.decisions)), exist_ok=True)
     with open(args.decisions, "w") as out:
