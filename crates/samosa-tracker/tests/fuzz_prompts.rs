@@ -1,8 +1,9 @@
 //! Fuzzing the prompts-file parser (`samosa track --prompts`) with the crafted
 //! files of `tests/corpus/prompts/` and text mutations (hostile numbers, broken
 //! JSON, unknown keys). No input may panic; every prompt accepted has an object
-//! id in 1..=255, finite coordinates, a box of positive size, clicks labelled 0
-//! or 1, and no object twice on one frame; a rejection names the entry.
+//! id in 1..=255, a box, clicks or a mask file, finite coordinates, a box of
+//! positive size, clicks labelled 0 or 1, and no object twice on one frame; a
+//! rejection names the entry.
 
 use samosa_fuzz::{mutate_text, sync_corpus, Fuzzer};
 use samosa_tracker::{parse_prompts, MAX_OBJECT_ID};
@@ -80,7 +81,10 @@ fn fuzz_prompts_files() {
                                 b.xywh().iter().all(|v| v.is_finite()) && b.w > 0.0 && b.h > 0.0
                             );
                         }
-                        assert!(p.prompt.bbox.is_some() || !p.prompt.points.is_empty());
+                        match &p.mask_file {
+                            Some(file) => assert!(!file.as_os_str().is_empty()),
+                            None => assert!(p.prompt.bbox.is_some() || !p.prompt.points.is_empty()),
+                        }
                         for q in &p.prompt.points {
                             assert!(q.x.is_finite() && q.y.is_finite());
                         }
