@@ -39,6 +39,8 @@ import json
 import os
 import sys
 
+HERE = os.path.dirname(os.path.abspath(__file__))
+
 
 def parse_args():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -47,7 +49,9 @@ def parse_args():
     p.add_argument("--stream", required=True)
     p.add_argument("--config", required=True, choices=["samosa_a", "samosa_b", "samurai"])
     p.add_argument("--decisions", required=True)
-    p.add_argument("--mp", help="the motion predictor's weights (default: SAMOSA's sam2/checkpoints/mp.pth)")
+    p.add_argument("--mp", help="the motion predictor's weights (default: SAMOSA's "
+                   "sam2/checkpoints/mp.pth, else this repository's weights/samosa_mp_authors.pth, "
+                   "the same file)")
     a = p.parse_args()
     if a.config == "samurai" and a.samurai_src:
         a.src = a.samurai_src
@@ -146,8 +150,18 @@ def main():
     cfg = f"configs/{args.config}/sam2.1_hiera_t.yaml"
     kw = {}
     if "mp_ckpt_path" in build_sam2_video_predictor.__code__.co_varnames:
-        mp = args.mp or os.path.join(args.samosa_src or args.src, "sam2", "checkpoints", "mp.pth")
-        kw["mp_ckpt_path"] = mp if os.path.exists(mp) else None
+        # the published code runs an untrained predictor when given no weights, so a
+        # missing file is an error, never a silent fallback
+        mp = args.mp or next((m for m in (
+            os.path.join(args.samosa_src or args.src, "sam2", "checkpoints", "mp.pth"),
+            os.path.join(HERE, "..", "weights", "samosa_mp_authors.pth")) if os.path.exists(m)), None)
+        if mp is None or not os.path.exists(mp):
+            where = args.mp or ("neither sam2/checkpoints/mp.pth in the SAMOSA source "
+                                "nor weights/samosa_mp_authors.pth")
+            sys.exit(f"published_replay.py: the motion predictor's weights are missing ({where}); "
+                     "give --mp FILE")
+        kw["mp_ckpt_path"] = mp
+        print(f"motion predictor weights: {mp}", file=sys.stderr)
     predictor = build_sam2_video_predictor(cfg, ckpt_path=None, device="cpu", **kw)
     model = predictor
     with torch.no_grad():
