@@ -31,8 +31,8 @@ at least 1,000 frames (LaSOT) or 300 (Anti-UAV410).
 
 Decisions compared per frame (the tolerances of the issue and of
 crates/samosa-tracker/tests/published_replay.rs): chosen candidate, MP / KF
-box (both absent or every coordinate within 1e-4 relative, |a-b| <= 1e-4 *
-max(|b|, 1)), EDRM error flag, EDRM recovery, memory frames, presence, output
+box (both absent or within 1e-4 relative as a box, max |a-b| <= 1e-4 *
+max(max |b|, 1) over the four coordinates), EDRM error flag, EDRM recovery, memory frames, presence, output
 box (exact). Exit status 1 when any decision differs or a run failed.
 
 --pack-fixtures ZIP writes the named streams and their published decisions
@@ -97,14 +97,18 @@ def read_jsonl(path):
 
 
 def close(a, b):
-    return abs(a - b) <= 1e-4 * max(abs(b), 1.0)
+    """A box's relative error, max |a - b| / max(max |b|, 1): a width near 1 px is
+    the difference of coordinates in the hundreds, whose float32 rounding alone is
+    1e-4 px."""
+    scale = max([1.0] + [abs(v) for v in b])
+    return len(a) == len(b) and all(abs(x - y) <= 1e-4 * scale for x, y in zip(a, b))
 
 
 def agrees(key, ours, theirs):
     if key == "mp_box":
         if ours is None or theirs is None:
             return ours is None and theirs is None
-        return len(ours) == len(theirs) and all(close(a, b) for a, b in zip(ours, theirs))
+        return close(ours, theirs)
     return ours == theirs
 
 
