@@ -2,7 +2,8 @@
 //!
 //! `RAYON_NUM_THREADS=2 cargo bench -p hiera --bench image_encoder`
 //! Environment: `HIERA_BENCH_PRESET` (tiny | small | base_plus | large, default tiny),
-//! `HIERA_BENCH_SIZE` (default 1024), `HIERA_BENCH_ITERS` (default 5).
+//! `HIERA_BENCH_SIZE` (default 1024), `HIERA_BENCH_ITERS` (default 5),
+//! `HIERA_BENCH_PRECISION` (f32 | bf16 | auto, default f32).
 //! Compare with `tools/bench_reference_encoder.py` on the same machine.
 
 use candle_core::Device;
@@ -24,21 +25,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .ok_or_else(|| format!("unknown preset {preset_name}"))?;
     let size: usize = env_or("HIERA_BENCH_SIZE", 1024);
     let iters: usize = env_or("HIERA_BENCH_ITERS", 5);
+    let precision: sam2_nn::Precision = std::env::var("HIERA_BENCH_PRECISION")
+        .unwrap_or_else(|_| "f32".into())
+        .parse()?;
     let dev = Device::Cpu;
     let vb = sam2_testkit::seeded_var_builder(1, &dev);
     let encoder = ImageEncoder::new(&preset.config(), vb.pp("image_encoder"))?;
     let x = sam2_testkit::parity_input(&sam2_testkit::crossing_frame_u8(), size)?;
     let threads = candle_core::utils::get_num_threads();
+    let forward =
+        |x: &candle_core::Tensor| sam2_nn::with_precision(precision, || encoder.forward(x));
     let t0 = Instant::now();
-    encoder.forward(&x)?;
+    forward(&x)?;
     println!(
-        "hiera {preset_name} {size}x{size}, {threads} threads: warm-up {:.3} s",
+        "hiera {preset_name} {size}x{size}, {}, {threads} threads: warm-up {:.3} s",
+        precision.name(),
         t0.elapsed().as_secs_f64()
     );
     let mut times = Vec::with_capacity(iters);
     for _ in 0..iters {
         let t = Instant::now();
-        let out = encoder.forward(&x)?;
+        let out = forward(&x)?;
         // the outputs are computed eagerly; touching them keeps the work honest
         let _ = out.vision_features.dims();
         times.push(t.elapsed().as_secs_f64());

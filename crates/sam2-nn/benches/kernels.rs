@@ -3,7 +3,9 @@
 //! `KERNEL_BENCH_ITERS` (default 5) runs per shape; the fastest is printed.
 //! `KERNEL_BENCH_CLOCK=cpu` times with the process CPU clock instead of the wall
 //! clock: with `RAYON_NUM_THREADS=1` that compares kernels on a machine other work
-//! shares (the GFLOP/s are then per core).
+//! shares (the GFLOP/s are then per core). `KERNEL_BENCH_PRECISION=bf16` runs the
+//! linear layers and attention in bf16 (the `into a buffer` column stays f32);
+//! `KERNEL_BENCH_ONLY=s1` runs only the shapes whose name contains `s1`.
 
 use candle_core::{DType, Device, Tensor};
 use std::time::Instant;
@@ -55,11 +57,16 @@ fn main() -> candle_core::Result<()> {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(5);
+    let precision: sam2_nn::Precision = std::env::var("KERNEL_BENCH_PRECISION")
+        .unwrap_or_else(|_| "f32".into())
+        .parse()
+        .map_err(candle_core::Error::msg)?;
     let dev = Device::Cpu;
     println!(
-        "{} threads, CPU level {:?}",
+        "{} threads, CPU level {:?}, {}",
         candle_core::utils::get_num_threads(),
-        sam2_nn::kernels::cpu_level()
+        sam2_nn::kernels::cpu_level(),
+        precision.name()
     );
     // (what, M, K, N): x [M, K] · Wᵀ [K, N]
     let shapes = [
@@ -73,7 +80,11 @@ fn main() -> candle_core::Result<()> {
         ("memory attn k_proj", 28672, 64, 256),
         ("square 2048", 2048, 2048, 2048),
     ];
+    let only = std::env::var("KERNEL_BENCH_ONLY").unwrap_or_default();
     for (what, m, k, n) in shapes {
+        if !what.contains(&only) {
+            continue;
+        }
         let x = Tensor::randn(0f32, 1.0, (m, k), &dev)?;
         let w = Tensor::randn(0f32, 1.0, (n, k), &dev)?;
         let b = Tensor::randn(0f32, 1.0, n, &dev)?;
@@ -83,7 +94,7 @@ fn main() -> candle_core::Result<()> {
             x.matmul(&wt).unwrap();
         });
         let ours = time(iters, || {
-            sam2_nn::linear(&layer, &x).unwrap();
+            sam2_nn::with_precision(precision, || sam2_nn::linear(&layer, &x)).unwrap();
         });
         let (xs, ws) = (
             x.flatten_all()?.to_vec1::<f32>()?,
@@ -116,12 +127,15 @@ fn main() -> candle_core::Result<()> {
         ("memory cross (full bank)", 1, 4096, 28736, 256, 64),
     ];
     for (what, g, nq, nk, d, dv) in attn {
+        if !what.contains(&only) {
+            continue;
+        }
         let q = Tensor::randn(0f32, 1.0, (g, nq, d), &dev)?;
         let k = Tensor::randn(0f32, 1.0, (g, nk, d), &dev)?;
         let v = Tensor::randn(0f32, 1.0, (g, nk, dv), &dev)?;
         let scale = 1.0 / (d as f64).sqrt();
         let s = time(iters, || {
-            sam2_nn::attention(&q, &k, &v, scale).unwrap();
+            sam2_nn::with_precision(precision, || sam2_nn::attention(&q, &k, &v, scale)).unwrap();
         });
         let flops = 2.0 * (g * nq * nk * (d + dv)) as f64;
         println!(

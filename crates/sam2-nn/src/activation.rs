@@ -96,7 +96,7 @@ fn linear_then(layer: &Linear, x: &Tensor, act: Option<Activation>) -> Result<Te
         None => None,
     };
     let x = x.contiguous()?;
-    let mut out = vec![0f32; rows * n];
+    let mut out = crate::kernels::output_buffer(rows * n);
     {
         let (xs, xl) = x.storage_and_layout();
         let (ws, wl) = w.storage_and_layout();

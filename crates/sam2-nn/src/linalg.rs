@@ -33,7 +33,7 @@ pub fn matmul(a: &Tensor, b: &Tensor) -> candle_core::Result<Tensor> {
     };
     let b_step = if rb == 2 { 0 } else { bs[rb - 3] };
     let precision = crate::current_precision();
-    let mut out = vec![0f32; batch * m * n];
+    let mut out = crate::kernels::output_buffer(batch * m * n);
     {
         let (sa, la) = a.storage_and_layout();
         let ad = dense_f32(&sa, la)?;

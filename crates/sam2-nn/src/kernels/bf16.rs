@@ -336,32 +336,93 @@ fn pack_rows(src: &[f32], ld: usize, rows: usize, cols: usize, width: usize, dst
     }
 }
 
-crate::multiversion! {
-    /// One pair of `k` rows into a VNNI panel row: `dst[2j] = bf16(even[j])`,
-    /// `dst[2j + 1] = bf16(odd[j])`.
-    fn interleave_pair(even: &[f32], odd: &[f32], dst: &mut [u16]) {
-        for ((d, &e), &o) in dst.chunks_exact_mut(2).zip(even).zip(odd) {
-            d[0] = bf16_bits(e);
-            d[1] = bf16_bits(o);
-        }
+/// The bits of 16 floats rounded to bf16 as [`crate::round_bf16`] does (NaN stays a
+/// quiet NaN), the bf16 in the high half of each lane.
+///
+/// # Safety
+/// The CPU must have AVX-512 F.
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn rounded_bits_x16(x: std::arch::x86_64::__m512) -> std::arch::x86_64::__m512i {
+    use std::arch::x86_64::*;
+    let bits = _mm512_castps_si512(x);
+    let odd = _mm512_and_si512(_mm512_srli_epi32::<16>(bits), _mm512_set1_epi32(1));
+    let rounded = _mm512_add_epi32(bits, _mm512_add_epi32(odd, _mm512_set1_epi32(0x7fff)));
+    let nan = _mm512_cmp_ps_mask::<_CMP_UNORD_Q>(x, x);
+    _mm512_mask_mov_epi32(
+        rounded,
+        nan,
+        _mm512_or_si512(bits, _mm512_set1_epi32(0x0040_0000)),
+    )
+}
+
+/// One pair of `k` rows into a VNNI panel row: `dst[2j] = bf16(even[j])`,
+/// `dst[2j + 1] = bf16(odd[j])` for the `even.len() ≤ 16` columns (`odd` as long).
+///
+/// # Safety
+/// The CPU must have AVX-512 F; `dst` holds `2 · even.len()` values.
+#[target_feature(enable = "avx512f")]
+unsafe fn interleave_pair(even: &[f32], odd: &[f32], dst: &mut [u16]) {
+    use std::arch::x86_64::*;
+    debug_assert!(even.len() <= 16 && odd.len() == even.len() && dst.len() >= 2 * even.len());
+    let lanes = ((1u32 << even.len()) - 1) as __mmask16;
+    // SAFETY: masked to the columns given; `dst` holds their pairs (caller).
+    unsafe {
+        let e = rounded_bits_x16(_mm512_maskz_loadu_ps(lanes, even.as_ptr()));
+        let o = rounded_bits_x16(_mm512_maskz_loadu_ps(lanes, odd.as_ptr()));
+        // low half: bf16(even), high half: bf16(odd)
+        let pair = _mm512_or_si512(
+            _mm512_srli_epi32::<16>(e),
+            _mm512_and_si512(o, _mm512_set1_epi32(0xffff_0000u32 as i32)),
+        );
+        _mm512_mask_storeu_epi32(dst.as_mut_ptr() as *mut i32, lanes, pair);
     }
 }
 
-crate::multiversion! {
-    /// One column of `b` (its `k` values, contiguous) into lane `j` of a VNNI panel:
-    /// the pair `(2r, 2r + 1)` at `dst[32r + 2j ..]`; an odd last value pairs with 0.
-    fn scatter_column(col: &[f32], j: usize, dst: &mut [u16]) {
-        let mut pairs = col.chunks_exact(2);
-        for (r, pair) in (&mut pairs).enumerate() {
-            dst[r * 32 + 2 * j] = bf16_bits(pair[0]);
-            dst[r * 32 + 2 * j + 1] = bf16_bits(pair[1]);
+thread_local! {
+    /// A panel's columns as bf16 rows while they are transposed.
+    static COLUMNS: std::cell::RefCell<Vec<u16>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Up to 16 columns of `b`, each `k` values contiguous (`b[j · ld ..]`), into one
+/// VNNI panel (`dst`, `k_pad · 16` values): the columns are converted as bf16 rows,
+/// then each pair of rows of the panel is gathered from them.
+///
+/// # Safety
+/// The CPU must have AVX-512 F; `b` holds the columns, `dst` the panel.
+#[target_feature(enable = "avx512f")]
+unsafe fn transpose_columns(
+    b: &[f32],
+    ld: usize,
+    cols: usize,
+    k: usize,
+    k_pad: usize,
+    dst: &mut [u16],
+) {
+    use std::arch::x86_64::*;
+    debug_assert!(cols <= 16 && dst.len() >= k_pad * 16 && k_pad.is_multiple_of(2));
+    COLUMNS.with_borrow_mut(|rows| {
+        rows.clear();
+        rows.resize(16 * k_pad, 0);
+        for (j, row) in rows.chunks_exact_mut(k_pad).take(cols).enumerate() {
+            convert_row(&b[j * ld..j * ld + k], row);
         }
-        if let [last] = pairs.remainder() {
-            let r = col.len() / 2;
-            dst[r * 32 + 2 * j] = bf16_bits(*last);
-            dst[r * 32 + 2 * j + 1] = 0;
+        let pairs = k_pad / 2;
+        let index = _mm512_mullo_epi32(
+            _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+            _mm512_set1_epi32(pairs as i32),
+        );
+        let src = rows.as_ptr() as *const i32;
+        let out = dst.as_mut_ptr() as *mut i32;
+        for r in 0..pairs {
+            // SAFETY: lane j reads pair r of column row j (16 rows of `pairs` pairs);
+            // the panel holds `pairs` rows of 16 pairs.
+            unsafe {
+                let v = _mm512_i32gather_epi32::<4>(index, src.add(r));
+                _mm512_storeu_si512(out.add(16 * r) as *mut _, v);
+            }
         }
-    }
+    })
 }
 
 /// `b` (`k × n` at `strides`) as VNNI panels of 16 columns, `k` padded to
@@ -385,10 +446,11 @@ fn pack_vnni(
         let cols = 16.min(n - c0);
         if strides.k_stride == 1 {
             // columns of `b` are contiguous along `k` (a linear layer's weight, keys)
-            for j in 0..cols {
-                let base = (c0 + j) * strides.n_stride;
-                scatter_column(&b[base..base + k], j, dst);
-            }
+            let first = c0 * strides.n_stride;
+            let last = (c0 + cols - 1) * strides.n_stride + k;
+            // SAFETY: the CPU has AVX-512 (bf16 kernels run only where it does); the
+            // columns lie in `b[first..last]`, the panel is `k_pad · 16` long.
+            unsafe { transpose_columns(&b[first..last], strides.n_stride, cols, k, k_pad, dst) };
         } else if strides.n_stride == 1 {
             // rows of `b` are contiguous along `n` (values)
             let mut zero = [0f32; 16];
@@ -400,7 +462,8 @@ fn pack_vnni(
                 } else {
                     &zero[..cols]
                 };
-                interleave_pair(even, odd, d);
+                // SAFETY: the CPU has AVX-512 (as above); `d` holds 16 pairs.
+                unsafe { interleave_pair(even, odd, d) };
             }
         } else {
             for kk in 0..k {
@@ -751,15 +814,19 @@ unsafe fn query_block(
     for j0 in (0..nk).step_by(KEY_BLOCK) {
         let kl = KEY_BLOCK.min(nk - j0);
         let kl_pad = kl.next_multiple_of(BLOCK);
-        // scores [rows_pad, kl_pad] = q · kᵀ
+        // one block of 32 queries at a time, so that its scores and weights stay in L1
+        // between the two products
         for rb in (0..rows_pad).step_by(BLOCK) {
+            let scores = &mut s.scores[rb * KEY_BLOCK..(rb + BLOCK) * KEY_BLOCK];
+            let weights = &mut s.weights[rb * KEY_BLOCK..(rb + BLOCK) * KEY_BLOCK];
+            // scores [32, kl_pad] = q · kᵀ
             for cb in (0..kl_pad).step_by(BLOCK) {
                 // SAFETY: the queries hold `rows_pad` rows of `d_pad`, the key panels
-                // `nk_pad` keys of `d_pad` channels, the scores `rows_pad` rows of
+                // `nk_pad` keys of `d_pad` channels, the scores 32 rows of
                 // `KEY_BLOCK ≥ cb + 32`.
                 unsafe {
                     kernel.block(
-                        s.scores[rb * KEY_BLOCK + cb..].as_mut_ptr(),
+                        scores[cb..].as_mut_ptr(),
                         KEY_BLOCK,
                         false,
                         s.queries[rb * d_pad..].as_ptr(),
@@ -770,28 +837,30 @@ unsafe fn query_block(
                     );
                 }
             }
-        }
-        for r in 0..rows {
-            online_softmax_row(
-                &s.scores[r * KEY_BLOCK..r * KEY_BLOCK + kl],
-                scale,
-                &mut s.max[r],
-                &mut s.sum[r],
-                &mut s.acc[r * dv_pad..(r + 1) * dv_pad],
-                &mut s.weights[r * KEY_BLOCK..r * KEY_BLOCK + kl_pad],
-            );
-        }
-        // acc [rows_pad, dv_pad] += weights · v[j0..j0 + kl]
-        for rb in (0..rows_pad).step_by(BLOCK) {
+            for r in rb..rows.min(rb + BLOCK) {
+                let i = (r - rb) * KEY_BLOCK;
+                // SAFETY: the CPU has AVX512-BF16 (it supports `kernel`).
+                unsafe {
+                    online_softmax_row(
+                        &scores[i..i + kl],
+                        scale,
+                        &mut s.max[r],
+                        &mut s.sum[r],
+                        &mut s.acc[r * dv_pad..(r + 1) * dv_pad],
+                        &mut weights[i..i + kl_pad],
+                    )
+                };
+            }
+            // acc [32, dv_pad] += weights · v[j0..j0 + kl]
             for cb in (0..dv_pad).step_by(BLOCK) {
-                // SAFETY: the weights hold `rows_pad` rows of `kl_pad ≤ KEY_BLOCK`, the
+                // SAFETY: the weights hold 32 rows of `kl_pad ≤ KEY_BLOCK`, the
                 // value panels every key to `nk_pad`, the accumulator `dv_pad` columns.
                 unsafe {
                     kernel.block(
                         s.acc[rb * dv_pad + cb..].as_mut_ptr(),
                         dv_pad,
                         true,
-                        s.weights[rb * KEY_BLOCK..].as_ptr(),
+                        weights.as_ptr(),
                         KEY_BLOCK,
                         packed.values[cb / 16 * value_panel + j0 * 16..].as_ptr(),
                         value_panel,
@@ -808,59 +877,63 @@ unsafe fn query_block(
     }
 }
 
-crate::multiversion! {
-    /// One key block of the online softmax for one query: `scores` (this block's,
-    /// unscaled) raise the running maximum `max` (in units of `scale · score`); the
-    /// running `sum` and the query's accumulator row `acc` are rescaled by
-    /// `e^{m_old − m_new}`; `weights` get `bf16(e^{scale · s − m_new})`, zero past the
-    /// scores, and their f32 values are added to the sum.
-    fn online_softmax_row(
-        scores: &[f32],
-        scale: f32,
-        max: &mut f32,
-        sum: &mut f32,
-        acc: &mut [f32],
-        weights: &mut [u16],
-    ) {
-        const LANES: usize = 16;
-        let mut lanes = [f32::NEG_INFINITY; LANES];
-        let mut chunks = scores.chunks_exact(LANES);
-        for c in &mut chunks {
-            for (m, &v) in lanes.iter_mut().zip(c) {
-                *m = if v > *m { v } else { *m };
-            }
+/// One key block of the online softmax for one query: `scores` (this block's,
+/// unscaled) raise the running maximum `max` (in units of `scale · score`); the
+/// running `sum` and the query's accumulator row `acc` are rescaled by
+/// `e^{m_old − m_new}`; `weights` (a multiple of 16 long, at least `scores`) get
+/// `bf16(e^{scale · s − m_new})`, zero past the scores, and their f32 values are added
+/// to the sum.
+///
+/// # Safety
+/// The CPU must have AVX-512 F and BF16.
+#[target_feature(enable = "avx512f,avx512bf16")]
+unsafe fn online_softmax_row(
+    scores: &[f32],
+    scale: f32,
+    max: &mut f32,
+    sum: &mut f32,
+    acc: &mut [f32],
+    weights: &mut [u16],
+) {
+    use super::softmax::exp_nonpositive_x16;
+    use std::arch::x86_64::*;
+    const LANES: usize = 16;
+    debug_assert!(weights.len().is_multiple_of(LANES) && weights.len() >= scores.len());
+    let n = scores.len();
+    let lanes = |i: usize| -> __mmask16 {
+        let left = n.saturating_sub(i).min(LANES);
+        ((1u32 << left) - 1) as __mmask16
+    };
+    let minus_inf = _mm512_set1_ps(f32::NEG_INFINITY);
+    // SAFETY (whole body): masked loads read only `scores[..n]`; stores write whole
+    // chunks of 16 inside `weights`.
+    unsafe {
+        let mut top = minus_inf;
+        for i in (0..n).step_by(LANES) {
+            let v = _mm512_mask_loadu_ps(minus_inf, lanes(i), scores.as_ptr().add(i));
+            top = _mm512_max_ps(top, v);
         }
-        let block = chunks
-            .remainder()
-            .iter()
-            .fold(lanes.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v)), |m, &v| m.max(v));
         let m_old = *max;
-        let m_new = m_old.max(block * scale);
+        let m_new = m_old.max(_mm512_reduce_max_ps(top) * scale);
         if m_new > m_old && m_old != f32::NEG_INFINITY {
             let corr = exp_nonpositive(m_old - m_new);
             *sum *= corr;
             acc.iter_mut().for_each(|x| *x *= corr);
         }
         *max = m_new;
-        let (head, tail) = weights.split_at_mut(scores.len());
-        let mut totals = [0f32; LANES];
-        let mut w = head.chunks_exact_mut(LANES);
-        let mut sc = scores.chunks_exact(LANES);
-        for (wc, s) in (&mut w).zip(&mut sc) {
-            for ((wv, &sv), t) in wc.iter_mut().zip(s).zip(&mut totals) {
-                let e = exp_nonpositive(sv * scale - m_new);
-                *t += e;
-                *wv = bf16_bits(e);
-            }
+        let (scale_v, m_v) = (_mm512_set1_ps(scale), _mm512_set1_ps(m_new));
+        let mut total = _mm512_setzero_ps();
+        for i in (0..weights.len()).step_by(LANES) {
+            let v = _mm512_mask_loadu_ps(minus_inf, lanes(i), scores.as_ptr().add(i));
+            // e^{-inf} = 0 past the scores
+            let e = exp_nonpositive_x16(_mm512_sub_ps(_mm512_mul_ps(v, scale_v), m_v));
+            total = _mm512_add_ps(total, e);
+            // the weights are 0 or normal floats, which the conversion rounds to
+            // nearest even as `bf16_bits` does
+            let w: __m256i = std::mem::transmute(_mm512_cvtneps_pbh(e));
+            _mm256_storeu_si256(weights.as_mut_ptr().add(i) as *mut __m256i, w);
         }
-        let mut total: f32 = totals.iter().sum();
-        for (wv, &sv) in w.into_remainder().iter_mut().zip(sc.remainder()) {
-            let e = exp_nonpositive(sv * scale - m_new);
-            total += e;
-            *wv = bf16_bits(e);
-        }
-        *sum += total;
-        tail.fill(0);
+        *sum += _mm512_reduce_add_ps(total);
     }
 }
 

@@ -402,7 +402,7 @@ pub(crate) fn attention_cpu(
         head_dim: d,
         value_dim: dv,
     };
-    let mut out = vec![0f32; dims.groups * nq * dv];
+    let mut out = crate::kernels::output_buffer(dims.groups * nq * dv);
     {
         let (q, k, v) = (q.contiguous()?, k.contiguous()?, v.contiguous()?);
         let (qs, ql) = q.storage_and_layout();

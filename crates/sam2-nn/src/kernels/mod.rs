@@ -47,6 +47,22 @@ pub(crate) fn dense_f32<'a>(
     }
 }
 
+/// A buffer of `len` floats for a kernel to overwrite whole: the products and the
+/// attention write every element of their output before anything reads it, so the
+/// buffer is not zeroed first (a large output's `memset` cost as much as a small
+/// product). Only for those kernels' outputs.
+pub(crate) fn output_buffer(len: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(len);
+    // SAFETY: `f32` has no invalid bit patterns and the capacity is `len`; the callers
+    // pass the buffer to a kernel that writes every element before any is read (as
+    // candle's own CPU `alloc_uninit`).
+    #[allow(clippy::uninit_vec)]
+    unsafe {
+        out.set_len(len)
+    };
+    out
+}
+
 /// A raw pointer that may cross threads, for kernels whose tasks write disjoint
 /// (but interleaved) parts of one output.
 #[derive(Clone, Copy)]

@@ -40,6 +40,49 @@ pub fn exp_nonpositive(x: f32) -> f32 {
     }
 }
 
+/// [`exp_nonpositive`] on 16 lanes: the same operations in the same order (no fused
+/// multiply-adds), so the same values lane by lane.
+///
+/// # Safety
+/// The CPU must have AVX-512 F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+pub(crate) unsafe fn exp_nonpositive_x16(
+    x: std::arch::x86_64::__m512,
+) -> std::arch::x86_64::__m512 {
+    use std::arch::x86_64::*;
+    let c = _mm512_set1_ps;
+    let round = c(12_582_912.0);
+    let flush = c(-60.0);
+    let tiny = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(x, flush);
+    let x = _mm512_mask_blend_ps(tiny, x, flush);
+    let t = _mm512_add_ps(_mm512_mul_ps(x, c(std::f32::consts::LOG2_E)), round);
+    let n = _mm512_sub_ps(t, round);
+    let ni = _mm512_sub_epi32(_mm512_castps_si512(t), _mm512_castps_si512(round));
+    let r = _mm512_sub_ps(x, _mm512_mul_ps(n, c(0.693_359_4)));
+    let r = _mm512_sub_ps(r, _mm512_mul_ps(n, c(-2.121_944_4e-4)));
+    let mut p = c(1.987_569_1e-4);
+    for k in [
+        1.398_199_9e-3,
+        8.333_452e-3,
+        4.166_579_6e-2,
+        0.166_666_65,
+        0.5,
+    ] {
+        p = _mm512_add_ps(_mm512_mul_ps(p, r), c(k));
+    }
+    let y = _mm512_add_ps(
+        _mm512_add_ps(_mm512_mul_ps(_mm512_mul_ps(p, r), r), r),
+        c(1.0),
+    );
+    let two_n = _mm512_castsi512_ps(_mm512_slli_epi32::<23>(_mm512_add_epi32(
+        ni,
+        _mm512_set1_epi32(127),
+    )));
+    _mm512_maskz_mov_ps(!tiny, _mm512_mul_ps(y, two_n))
+}
+
 #[inline(always)]
 fn softmax_row(row: &mut [f32]) {
     let mut acc = [f32::NEG_INFINITY; LANES];
@@ -130,6 +173,42 @@ mod tests {
         assert_eq!(exp_nonpositive(0.0), 1.0);
         assert_eq!(exp_nonpositive(-60.5), 0.0);
         assert_eq!(exp_nonpositive(f32::NEG_INFINITY), 0.0);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn vector_exp_equals_the_scalar_one() {
+        use std::arch::x86_64::*;
+        if !std::is_x86_feature_detected!("avx512f") {
+            return;
+        }
+        let mut xs: Vec<f32> = (0..40_000).map(|i| -(i as f32) * 0.0017).collect();
+        xs.extend([
+            0.0,
+            -0.0,
+            -60.0,
+            -60.000_004,
+            -59.999_996,
+            -1e30,
+            f32::NEG_INFINITY,
+            f32::NAN,
+        ]);
+        xs.resize(xs.len().next_multiple_of(16), -3.25);
+        for chunk in xs.chunks_exact(16) {
+            let mut got = [0f32; 16];
+            // SAFETY: AVX-512 F checked above; 16 lanes in and out.
+            unsafe {
+                let v = exp_nonpositive_x16(_mm512_loadu_ps(chunk.as_ptr()));
+                _mm512_storeu_ps(got.as_mut_ptr(), v);
+            }
+            for (&x, g) in chunk.iter().zip(got) {
+                let want = exp_nonpositive(x);
+                assert!(
+                    g.to_bits() == want.to_bits() || (g.is_nan() && want.is_nan()),
+                    "exp({x}): {g} vs {want}"
+                );
+            }
+        }
     }
 
     #[test]
