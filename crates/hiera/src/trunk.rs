@@ -12,7 +12,7 @@ use crate::window::{window_partition, window_unpartition};
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{LayerNorm, Linear, VarBuilder};
 use sam2_nn::kernels::max_pool_nhwc;
-use sam2_nn::{attention, linear, Activation, Mlp, MlpConfig};
+use sam2_nn::{attention_heads, linear, Activation, Mlp, MlpConfig};
 use std::collections::HashMap;
 use std::sync::Mutex;
 
@@ -125,29 +125,23 @@ impl MultiScaleAttention {
 
     fn forward_group(&self, x: &Tensor) -> Result<Tensor> {
         let (b, h, w, _) = x.dims4()?;
-        let nh = self.num_heads;
-        let hd = self.dim_out / nh;
-        // [B, N, 3, nh, hd] -> [3, B·nh, N, hd]
-        let qkv = linear(&self.qkv, x)?
-            .reshape((b, h * w, 3, nh, hd))?
-            .permute((2, 0, 3, 1, 4))?
-            .contiguous()?
-            .reshape((3, b * nh, h * w, hd))?;
-        let mut q = qkv.get(0)?;
-        let k = qkv.get(1)?;
-        let v = qkv.get(2)?;
+        let (nh, c) = (self.num_heads, self.dim_out);
+        let hd = c / nh;
+        // [B, N, 3·C]: q, k and v side by side in each row, each `nh` heads of `hd`;
+        // the attention reads them in place
+        let qkv = linear(&self.qkv, x)?.reshape((b, h * w, 3 * c))?;
+        let mut q = qkv.narrow(2, 0, c)?;
+        let k = qkv.narrow(2, c, c)?;
+        let v = qkv.narrow(2, 2 * c, c)?;
         let (mut ho, mut wo) = (h, w);
         if let Some(stride) = self.q_stride {
-            let pooled = max_pool_channels_last(&q.reshape((b * nh, h, w, hd))?, stride)?;
+            // pooling is per channel, so the heads can stay side by side
+            let pooled = max_pool_channels_last(&q.reshape((b, h, w, c))?, stride)?;
             (ho, wo) = (pooled.dim(1)?, pooled.dim(2)?);
-            q = pooled.reshape((b * nh, ho * wo, hd))?;
+            q = pooled.reshape((b, ho * wo, c))?;
         }
-        let out = attention(&q, &k, &v, 1.0 / (hd as f64).sqrt())?; // [B·nh, N', hd]
-        let out = out
-            .reshape((b, nh, ho * wo, hd))?
-            .transpose(1, 2)?
-            .reshape((b, ho, wo, self.dim_out))?;
-        Ok(linear(&self.proj, &out)?)
+        let out = attention_heads(&q, &k, &v, nh, 1.0 / (hd as f64).sqrt())?; // [B, N', C]
+        Ok(linear(&self.proj, &out.reshape((b, ho, wo, c))?)?)
     }
 }
 

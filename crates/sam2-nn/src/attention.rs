@@ -49,6 +49,45 @@ pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor, scale: f64) -> candle_core:
     Tensor::cat(&outs, rank - 2)
 }
 
+/// Multi-head attention on `[B, N, heads · d]` operands, head `h` in columns
+/// `h·d..(h + 1)·d` of each row: `q [B, Nq, heads·d]`, `k [B, Nk, heads·d]`,
+/// `v [B, Nk, heads·dv]` give `[B, Nq, heads·dv]`, the same as splitting the heads into
+/// `[B, heads, N, d]`, [`attention`], and merging them back.
+///
+/// On the kernels' path the rows may lie apart (`q`, `k`, `v` narrowed out of one
+/// fused `[B, N, 3·C]` projection) and nothing is copied into or out of the per-head
+/// layout; on candle's ops the heads are split and merged with copies.
+pub fn attention_heads(
+    q: &Tensor,
+    k: &Tensor,
+    v: &Tensor,
+    heads: usize,
+    scale: f64,
+) -> candle_core::Result<Tensor> {
+    if let Some(out) = crate::kernels::attention_heads_cpu(q, k, v, heads, scale)? {
+        return Ok(out);
+    }
+    let (b, nq, c) = q.dims3()?;
+    let (_, nk, cv) = v.dims3()?;
+    if heads == 0 || c % heads != 0 || cv % heads != 0 {
+        candle_core::bail!(
+            "attention over {heads} heads: widths {c} and {cv} do not split into them"
+        )
+    }
+    let split = |t: &Tensor, n: usize, width: usize| {
+        t.reshape((b, n, heads, width / heads))?
+            .transpose(1, 2)?
+            .contiguous()
+    };
+    let out = attention(
+        &split(q, nq, c)?,
+        &split(k, nk, c)?,
+        &split(v, nk, cv)?,
+        scale,
+    )?;
+    out.transpose(1, 2)?.reshape((b, nq, cv))
+}
+
 /// The constructor arguments of `transformer.py::Attention`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct AttentionConfig {
@@ -183,6 +222,74 @@ mod tests {
     use super::*;
     use candle_core::{DType, Device};
     use sam2_testkit::max_abs_diff;
+
+    /// Heads read in place from a fused `[B, N, 3·C]` projection (strided rows) give
+    /// what splitting them into `[B, heads, N, d]` and merging them back gives: the same
+    /// kernels on the same values, so equal to the last bit in f32 and in bf16, and on
+    /// candle's ops within f32 rounding; pooled queries (fewer than the keys) too.
+    #[test]
+    fn heads_in_place_equal_split_heads() {
+        let dev = Device::Cpu;
+        for (b, n, heads, d, pooled) in [
+            (2, 70, 3, 8, false),
+            (1, 300, 2, 48, true),
+            (3, 49, 1, 96, false),
+        ] {
+            let c = heads * d;
+            let qkv = sam2_testkit::seeded_input(9, "qkv", &[b, n, 3 * c], &dev).unwrap();
+            let mut q = qkv.narrow(2, 0, c).unwrap();
+            if pooled {
+                q = q.narrow(1, 0, n / 4).unwrap();
+            }
+            let (k, v) = (
+                qkv.narrow(2, c, c).unwrap(),
+                qkv.narrow(2, 2 * c, c).unwrap(),
+            );
+            let nq = q.dim(1).unwrap();
+            let split = |t: &Tensor, rows: usize| {
+                t.reshape((b, rows, heads, d))
+                    .unwrap()
+                    .transpose(1, 2)
+                    .unwrap()
+                    .contiguous()
+                    .unwrap()
+            };
+            let scale = 1.0 / (d as f64).sqrt();
+            for precision in [crate::Precision::F32, crate::Precision::Bf16] {
+                crate::with_precision(precision, || {
+                    let want = attention(&split(&q, nq), &split(&k, n), &split(&v, n), scale)
+                        .unwrap()
+                        .transpose(1, 2)
+                        .unwrap()
+                        .reshape((b, nq, c))
+                        .unwrap();
+                    let ours = attention_heads(&q, &k, &v, heads, scale).unwrap();
+                    assert_eq!(ours.dims(), &[b, nq, c]);
+                    assert_eq!(
+                        max_abs_diff(&ours, &want),
+                        0.0,
+                        "{precision:?} b {b} n {n} heads {heads}"
+                    );
+                    let candle =
+                        crate::kernels::with_backend(crate::kernels::Backend::CandleOps, || {
+                            attention_heads(&q, &k, &v, heads, scale).unwrap()
+                        });
+                    let tol = if precision == crate::Precision::F32 {
+                        1e-5
+                    } else {
+                        2e-2
+                    };
+                    assert!(
+                        max_abs_diff(&candle, &want) < tol,
+                        "{precision:?} candle path"
+                    );
+                });
+            }
+        }
+        let q = Tensor::zeros((1, 4, 6), DType::F32, &dev).unwrap();
+        let err = attention_heads(&q, &q, &q, 4, 1.0).unwrap_err().to_string();
+        assert!(err.contains("4 heads"), "{err}");
+    }
 
     /// The fused CPU kernel and the chunked candle path (f64 here) agree with a plain
     /// softmax attention.

@@ -38,7 +38,7 @@ mod position_encoding;
 mod precision;
 
 pub use activation::{linear, linear_act, Activation};
-pub use attention::{attention, Attention, AttentionConfig};
+pub use attention::{attention, attention_heads, Attention, AttentionConfig};
 pub use conv::{Conv2d, Conv2dConfig, ConvTranspose2x2, DepthwiseConv2d};
 pub use error::{NnError, Result};
 pub use linalg::matmul;

@@ -17,9 +17,10 @@
 //!   row's pair of `A` values broadcast against one 64-byte row of each panel.
 
 use super::cpu::{cpu_level, CpuLevel};
+use super::flash::RowsOut;
 use super::gemm::{Epilogue, Strides};
 use super::softmax::exp_nonpositive;
-use super::{AttentionDims, SendPtr};
+use super::{AttentionDims, AttentionLayout, SendPtr};
 use rayon::prelude::*;
 use std::arch::asm;
 
@@ -677,6 +678,7 @@ struct PackedKeys {
 ///
 /// # Safety
 /// The CPU must support `kernel` (as [`Bf16Kernel::detect`] guarantees).
+#[allow(clippy::too_many_arguments)]
 pub(crate) unsafe fn attention(
     kernel: Bf16Kernel,
     q: &[f32],
@@ -684,6 +686,7 @@ pub(crate) unsafe fn attention(
     v: &[f32],
     out: &mut [f32],
     dims: AttentionDims,
+    layout: AttentionLayout,
     scale: f32,
 ) {
     let AttentionDims {
@@ -693,40 +696,41 @@ pub(crate) unsafe fn attention(
         head_dim: d,
         value_dim: dv,
     } = dims;
+    layout.check(dims, [q.len(), k.len(), v.len(), out.len()]);
     let (d_pad, nk_pad, dv_pad) = (
         d.next_multiple_of(CHUNK),
         nk.next_multiple_of(BLOCK),
         dv.next_multiple_of(BLOCK),
     );
-    let group = |g: usize| PackedKeys {
-        keys: pack_vnni(
-            &k[g * nk * d..(g + 1) * nk * d],
-            Strides::transposed(d),
-            d,
-            nk,
-            d_pad,
-            nk_pad,
-        ),
-        values: pack_vnni(
-            &v[g * nk * dv..(g + 1) * nk * dv],
-            Strides::row_major(dv),
-            nk,
-            dv,
-            nk_pad,
-            dv_pad,
-        ),
+    let group = |g: usize| {
+        let (_, k0, v0, _) = layout.starts(g);
+        PackedKeys {
+            keys: pack_vnni(
+                &k[k0..],
+                Strides {
+                    k_stride: 1,
+                    n_stride: layout.k.row_stride,
+                },
+                d,
+                nk,
+                d_pad,
+                nk_pad,
+            ),
+            values: pack_vnni(
+                &v[v0..],
+                Strides::row_major(layout.v.row_stride),
+                nk,
+                dv,
+                nk_pad,
+                dv_pad,
+            ),
+        }
     };
     let packed: Vec<PackedKeys> = if groups > 1 {
         (0..groups).into_par_iter().map(group).collect()
     } else {
         vec![group(0)]
     };
-    let mut tasks: Vec<(usize, usize, &mut [f32])> = Vec::new();
-    for (g, out_g) in out.chunks_mut(nq * dv).enumerate() {
-        for (b, o) in out_g.chunks_mut(QUERY_BLOCK * dv).enumerate() {
-            tasks.push((g, b * QUERY_BLOCK, o));
-        }
-    }
     let shape = AttentionShape {
         d,
         dv,
@@ -735,13 +739,35 @@ pub(crate) unsafe fn attention(
         nk_pad,
         dv_pad,
     };
-    tasks
+    let blocks = nq.div_ceil(QUERY_BLOCK);
+    let out_ptr = SendPtr(out.as_mut_ptr());
+    (0..groups * blocks)
         .into_par_iter()
-        .for_each_init(AttentionScratch::default, |scratch, (g, start, o)| {
-            let rows = o.len() / dv;
-            let qg = &q[(g * nq + start) * d..(g * nq + start + rows) * d];
-            // SAFETY: the CPU supports the kernel (caller).
-            unsafe { query_block(kernel, qg, &packed[g], o, rows, shape, scale, scratch) };
+        .for_each_init(AttentionScratch::default, |scratch, t| {
+            let (g, start) = (t / blocks, t % blocks * QUERY_BLOCK);
+            let rows = QUERY_BLOCK.min(nq - start);
+            let (q0, _, _, o0) = layout.starts(g);
+            let q_ld = layout.q.row_stride;
+            let rows_out = RowsOut {
+                // SAFETY: `check` bounds every output row inside `out`.
+                first: unsafe { out_ptr.get().add(o0 + start * layout.out.row_stride) },
+                ld: layout.out.row_stride,
+            };
+            // SAFETY: the CPU supports the kernel (caller); tasks write disjoint rows
+            // (or heads of rows) of `out`.
+            unsafe {
+                query_block(
+                    kernel,
+                    &q[q0 + start * q_ld..],
+                    q_ld,
+                    &packed[g],
+                    rows_out,
+                    rows,
+                    shape,
+                    scale,
+                    scratch,
+                )
+            };
         });
 }
 
@@ -778,8 +804,9 @@ struct AttentionScratch {
 unsafe fn query_block(
     kernel: Bf16Kernel,
     q: &[f32],
+    q_ld: usize,
     packed: &PackedKeys,
-    out: &mut [f32],
+    out: RowsOut,
     rows: usize,
     shape: AttentionShape,
     scale: f32,
@@ -796,7 +823,7 @@ unsafe fn query_block(
     let rows_pad = rows.next_multiple_of(BLOCK);
     // rows past `rows` stay zero; the others are written whole
     s.queries.resize(rows_pad * d_pad, 0);
-    pack_rows(q, d, rows, d, d_pad, &mut s.queries);
+    pack_rows(q, q_ld, rows, d, d_pad, &mut s.queries);
     s.queries[rows * d_pad..].fill(0);
     s.scores.resize(rows_pad * KEY_BLOCK, 0.0);
     s.weights.resize(rows_pad * KEY_BLOCK, 0);
@@ -870,7 +897,9 @@ unsafe fn query_block(
             }
         }
     }
-    for (r, o) in out.chunks_exact_mut(dv).enumerate() {
+    for r in 0..rows {
+        // SAFETY: row `r` is this task's (caller).
+        let o = unsafe { out.row(r, dv) };
         let inv = 1.0 / s.sum[r];
         let acc = &s.acc[r * dv_pad..r * dv_pad + dv];
         o.iter_mut().zip(acc).for_each(|(x, &a)| *x = a * inv);
@@ -1035,7 +1064,18 @@ mod tests {
             for kernel in Bf16Kernel::supported() {
                 let mut out = vec![f32::NAN; groups * nq * dv];
                 // SAFETY: the CPU supports the kernel.
-                unsafe { attention(kernel, &q, &k, &v, &mut out, dims, scale as f32) };
+                unsafe {
+                    attention(
+                        kernel,
+                        &q,
+                        &k,
+                        &v,
+                        &mut out,
+                        dims,
+                        AttentionLayout::dense(dims),
+                        scale as f32,
+                    )
+                };
                 let err = out
                     .iter()
                     .zip(&want)
@@ -1097,7 +1137,18 @@ mod tests {
         for kernel in Bf16Kernel::supported() {
             let mut out = vec![f32::NAN; 4096 * 256];
             // SAFETY: the CPU supports the kernel.
-            unsafe { attention(kernel, &q, &k, &v, &mut out, dims, scale as f32) };
+            unsafe {
+                attention(
+                    kernel,
+                    &q,
+                    &k,
+                    &v,
+                    &mut out,
+                    dims,
+                    AttentionLayout::dense(dims),
+                    scale as f32,
+                )
+            };
             for i in [0, 1, 255, 256, 2049, 4095] {
                 let one = AttentionDims { queries: 1, ..dims };
                 let want = naive_attention(&rq[i * 256..(i + 1) * 256], &rk, &rv, one, scale);
@@ -1190,7 +1241,16 @@ mod tests {
                 let mut out = vec![0f32; nq * d];
                 // SAFETY: the CPU supports the kernel.
                 let s = best_of_three(|| unsafe {
-                    attention(kernel, &q, &kk, &v, &mut out, dims, 0.0625)
+                    attention(
+                        kernel,
+                        &q,
+                        &kk,
+                        &v,
+                        &mut out,
+                        dims,
+                        AttentionLayout::dense(dims),
+                        0.0625,
+                    )
                 });
                 let p = best_of_three(|| {
                     pack_vnni(

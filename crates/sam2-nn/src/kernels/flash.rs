@@ -40,6 +40,122 @@ pub struct AttentionDims {
     pub value_dim: usize,
 }
 
+/// Where one operand's rows lie in its slice: row `i` of group `g` (batch `g / heads`,
+/// head `g % heads`, see [`AttentionLayout`]) starts at
+/// `(g / heads) · batch_stride + (g % heads) · head_stride + i · row_stride`, its
+/// values contiguous.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RowLayout {
+    /// Elements from one batch entry to the next.
+    pub batch_stride: usize,
+    /// Elements from one head to the next within a row.
+    pub head_stride: usize,
+    /// Elements from one row to the next.
+    pub row_stride: usize,
+}
+
+impl RowLayout {
+    /// Dense `[G, rows, width]`, one head.
+    pub fn dense(rows: usize, width: usize) -> Self {
+        Self {
+            batch_stride: rows * width,
+            head_stride: 0,
+            row_stride: width,
+        }
+    }
+
+    /// Heads side by side in each row, `[B, rows, heads · width]` with rows `row_stride`
+    /// apart (a slice of a fused projection, e.g. the queries of `[B, N, 3 · C]`).
+    pub fn heads(rows: usize, row_stride: usize, width: usize) -> Self {
+        Self {
+            batch_stride: rows * row_stride,
+            head_stride: width,
+            row_stride,
+        }
+    }
+
+    fn start(&self, group: usize, heads: usize) -> usize {
+        (group / heads) * self.batch_stride + (group % heads) * self.head_stride
+    }
+
+    /// One past the last element of `groups` groups of `rows` rows of `width`.
+    fn extent(&self, groups: usize, heads: usize, rows: usize, width: usize) -> usize {
+        if groups == 0 || rows == 0 || width == 0 {
+            return 0;
+        }
+        self.start(groups - 1, heads) + (rows - 1) * self.row_stride + width
+    }
+}
+
+/// The layouts of an attention's operands; groups are `batch × heads`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AttentionLayout {
+    /// Heads per batch entry (1 for dense operands).
+    pub heads: usize,
+    /// The queries `[Nq, d]` of each group.
+    pub q: RowLayout,
+    /// The keys `[Nk, d]`.
+    pub k: RowLayout,
+    /// The values `[Nk, dv]`.
+    pub v: RowLayout,
+    /// The output `[Nq, dv]`.
+    pub out: RowLayout,
+}
+
+impl AttentionLayout {
+    /// Every operand dense (`q [G, Nq, d]`, `k [G, Nk, d]`, `v [G, Nk, dv]`,
+    /// `out [G, Nq, dv]`).
+    pub fn dense(dims: AttentionDims) -> Self {
+        Self {
+            heads: 1,
+            q: RowLayout::dense(dims.queries, dims.head_dim),
+            k: RowLayout::dense(dims.keys, dims.head_dim),
+            v: RowLayout::dense(dims.keys, dims.value_dim),
+            out: RowLayout::dense(dims.queries, dims.value_dim),
+        }
+    }
+
+    /// Panics unless every operand's slice holds its rows.
+    pub(crate) fn check(&self, dims: AttentionDims, lens: [usize; 4]) {
+        let AttentionDims {
+            groups,
+            queries: nq,
+            keys: nk,
+            head_dim: d,
+            value_dim: dv,
+        } = dims;
+        let h = self.heads.max(1);
+        assert!(
+            self.heads >= 1 && groups % h == 0,
+            "groups {groups} for {} heads",
+            self.heads
+        );
+        let needs = [
+            ("q", self.q.extent(groups, h, nq, d)),
+            ("k", self.k.extent(groups, h, nk, d)),
+            ("v", self.v.extent(groups, h, nk, dv)),
+            ("out", self.out.extent(groups, h, nq, dv)),
+        ];
+        for ((what, need), len) in needs.into_iter().zip(lens) {
+            assert!(
+                len >= need,
+                "{what}: {len} elements, its layout needs {need}"
+            );
+        }
+    }
+
+    /// Start of group `g`'s rows of each operand: `(q, k, v, out)`.
+    pub(crate) fn starts(&self, g: usize) -> (usize, usize, usize, usize) {
+        let h = self.heads;
+        (
+            self.q.start(g, h),
+            self.k.start(g, h),
+            self.v.start(g, h),
+            self.out.start(g, h),
+        )
+    }
+}
+
 /// `out[g] = softmax(scale · q[g] k[g]ᵀ) v[g]` for `q [G, Nq, d]`, `k [G, Nk, d]`,
 /// `v [G, Nk, dv]`, `out [G, Nq, dv]`. Weights below `e^−60` of a row's maximum are
 /// flushed to zero (as [`exp_nonpositive`]).
@@ -54,7 +170,17 @@ pub fn attention_f32(
     dims: AttentionDims,
     scale: f32,
 ) {
-    attention_with(Tile::detect(), q, k, v, out, dims, scale, Precision::F32)
+    attention_with(
+        Tile::detect(),
+        q,
+        k,
+        v,
+        out,
+        dims,
+        AttentionLayout::dense(dims),
+        scale,
+        Precision::F32,
+    )
 }
 
 /// One group's keys and values packed as the microkernel's broadcast tiles: keys in
@@ -66,10 +192,14 @@ struct PackedKeys {
 }
 
 impl PackedKeys {
+    /// `k` and `v` start at the group's first row; rows `k_ld` and `v_ld` apart.
+    #[allow(clippy::too_many_arguments)]
     fn pack(
         tile: Tile,
         k: &[f32],
+        k_ld: usize,
         v: &[f32],
+        v_ld: usize,
         (nk, d, dv): (usize, usize, usize),
         round: bool,
     ) -> Self {
@@ -77,14 +207,14 @@ impl PackedKeys {
         let mut keys = vec![0f32; nk.div_ceil(mr) * d * mr];
         let pack_keys = |(t, dst): (usize, &mut [f32])| {
             let rows = mr.min(nk - t * mr);
-            tile.pack_tile(&k[t * mr * d..], d, rows, 0, d, dst, round);
+            tile.pack_tile(&k[t * mr * k_ld..], k_ld, rows, 0, d, dst, round);
         };
         let mut values = vec![0f32; dv.div_ceil(mr) * nk * mr];
         let pack_values = |(t, dst): (usize, &mut [f32])| {
             let c0 = t * mr;
             let cols = mr.min(dv - c0);
             for (j, step) in dst.chunks_exact_mut(mr).enumerate() {
-                step[..cols].copy_from_slice(&v[j * dv + c0..j * dv + c0 + cols]);
+                step[..cols].copy_from_slice(&v[j * v_ld + c0..j * v_ld + c0 + cols]);
             }
             if round {
                 round_slice(dst);
@@ -123,6 +253,7 @@ fn attention_with(
     v: &[f32],
     out: &mut [f32],
     dims: AttentionDims,
+    layout: AttentionLayout,
     scale: f32,
     precision: Precision,
 ) {
@@ -134,20 +265,20 @@ fn attention_with(
         head_dim: d,
         value_dim: dv,
     } = dims;
-    assert_eq!(q.len(), groups * nq * d, "q length");
-    assert_eq!(k.len(), groups * nk * d, "k length");
-    assert_eq!(v.len(), groups * nk * dv, "v length");
-    assert_eq!(out.len(), groups * nq * dv, "out length");
+    layout.check(dims, [q.len(), k.len(), v.len(), out.len()]);
     if groups == 0 || nq == 0 || dv == 0 {
         return;
     }
     super::count_flops(2 * groups * nq * nk * (d + dv));
     let shape = (nk, d, dv);
     let group = |g: usize| {
+        let (_, k0, v0, _) = layout.starts(g);
         PackedKeys::pack(
             tile,
-            &k[g * nk * d..(g + 1) * nk * d],
-            &v[g * nk * dv..(g + 1) * nk * dv],
+            &k[k0..],
+            layout.k.row_stride,
+            &v[v0..],
+            layout.v.row_stride,
             shape,
             round,
         )
@@ -157,21 +288,55 @@ fn attention_with(
     } else {
         vec![group(0)]
     };
-    let blocks_per_group = nq.div_ceil(Q_BLOCK);
     // one task per (group, query block); the last block of a group may be short
-    let mut tasks: Vec<(usize, usize, &mut [f32])> = Vec::with_capacity(groups * blocks_per_group);
-    for (g, out_g) in out.chunks_mut(nq * dv).enumerate() {
-        for (b, o) in out_g.chunks_mut(Q_BLOCK * dv).enumerate() {
-            tasks.push((g, b * Q_BLOCK, o));
-        }
-    }
-    tasks
+    let blocks = nq.div_ceil(Q_BLOCK);
+    let out_ptr = super::SendPtr(out.as_mut_ptr());
+    (0..groups * blocks)
         .into_par_iter()
-        .for_each_init(Scratch::default, |scratch, (g, start, o)| {
-            let rows = o.len() / dv;
-            let qg = &q[(g * nq + start) * d..(g * nq + start + rows) * d];
-            query_block(tile, qg, &packed[g], o, rows, shape, scale, round, scratch);
+        .for_each_init(Scratch::default, |scratch, t| {
+            let (g, start) = (t / blocks, t % blocks * Q_BLOCK);
+            let rows = Q_BLOCK.min(nq - start);
+            let (q0, _, _, o0) = layout.starts(g);
+            let q_ld = layout.q.row_stride;
+            let rows_out = RowsOut {
+                // SAFETY: `check` bounds every output row inside `out`.
+                first: unsafe { out_ptr.get().add(o0 + start * layout.out.row_stride) },
+                ld: layout.out.row_stride,
+            };
+            // SAFETY: tasks write disjoint rows (or disjoint heads of rows) of `out`.
+            unsafe {
+                query_block(
+                    tile,
+                    &q[q0 + start * q_ld..],
+                    q_ld,
+                    &packed[g],
+                    rows_out,
+                    rows,
+                    shape,
+                    scale,
+                    round,
+                    scratch,
+                )
+            };
         });
+}
+
+/// Where a task writes its output rows: `dv` values at `first + i · ld` for row `i`.
+#[derive(Clone, Copy)]
+pub(crate) struct RowsOut {
+    pub(crate) first: *mut f32,
+    pub(crate) ld: usize,
+}
+
+impl RowsOut {
+    /// Row `i`, `width` values.
+    ///
+    /// # Safety
+    /// The row must be inside the output and written by this task only.
+    pub(crate) unsafe fn row<'a>(self, i: usize, width: usize) -> &'a mut [f32] {
+        // SAFETY: caller.
+        unsafe { std::slice::from_raw_parts_mut(self.first.add(i * self.ld), width) }
+    }
 }
 
 /// Per-thread buffers, reused across the tasks a thread runs.
@@ -189,11 +354,15 @@ struct Scratch {
 
 /// One block of `rows` queries over all keys: `out [rows, dv]`.
 #[allow(clippy::too_many_arguments)]
-fn query_block(
+///
+/// # Safety
+/// `out`'s `rows` rows of `dv` are this task's (`q`'s rows are `q_ld` apart).
+unsafe fn query_block(
     tile: Tile,
     q: &[f32],
+    q_ld: usize,
     packed: &PackedKeys,
-    out: &mut [f32],
+    out: RowsOut,
     rows: usize,
     (nk, d, dv): (usize, usize, usize),
     scale: f32,
@@ -208,7 +377,7 @@ fn query_block(
     s.queries.resize(panels * d * nr, 0.0);
     for (p, dst) in s.queries.chunks_exact_mut(d * nr).enumerate() {
         for i in 0..nr.min(rows - p * nr) {
-            let src = &q[(p * nr + i) * d..(p * nr + i + 1) * d];
+            let src = &q[(p * nr + i) * q_ld..][..d];
             for (c, &x) in src.iter().enumerate() {
                 dst[c * nr + i] = x;
             }
@@ -296,7 +465,9 @@ fn query_block(
         }
         j += kl;
     }
-    for (i, o) in out.chunks_exact_mut(dv).enumerate() {
+    for i in 0..rows {
+        // SAFETY: row `i` is this task's (caller).
+        let o = unsafe { out.row(i, dv) };
         let (p, lane) = (i / nr, i % nr);
         let inv = 1.0 / s.sum[i];
         let acc = &s.acc[p * dv * nr..(p + 1) * dv * nr];
@@ -402,9 +573,9 @@ pub(crate) fn attention_cpu(
         head_dim: d,
         value_dim: dv,
     };
+    let (q, k, v) = (q.contiguous()?, k.contiguous()?, v.contiguous()?);
     let mut out = crate::kernels::output_buffer(dims.groups * nq * dv);
     {
-        let (q, k, v) = (q.contiguous()?, k.contiguous()?, v.contiguous()?);
         let (qs, ql) = q.storage_and_layout();
         let (ks, kl) = k.storage_and_layout();
         let (vs, vl) = v.storage_and_layout();
@@ -413,29 +584,144 @@ pub(crate) fn attention_cpu(
             dense_f32(&ks, kl)?,
             dense_f32(&vs, vl)?,
         );
-        let precision = crate::current_precision();
-        #[cfg(target_arch = "x86_64")]
-        if let (Precision::Bf16, Some(kernel)) = (precision, super::bf16::Bf16Kernel::detect()) {
-            if d * nq * dv * dims.groups > 0 {
-                super::count_flops(2 * dims.groups * nq * nk * (d + dv));
-                // SAFETY: `detect` names a kernel the CPU supports; the shapes are
-                // checked above (`nk > 0`) and the slices are dense tensors of them.
-                unsafe { super::bf16::attention(kernel, qd, kd, vd, &mut out, dims, scale as f32) };
-                return finish(out, lead, nq, dv, q.device());
-            }
-        }
-        attention_with(
-            Tile::detect(),
+        attention_slices(
             qd,
             kd,
             vd,
             &mut out,
             dims,
-            scale as f32,
-            precision,
+            AttentionLayout::dense(dims),
+            scale,
         );
     }
     finish(out, lead, nq, dv, q.device())
+}
+
+/// Multi-head attention on `q [B, Nq, heads · d]`, `k [B, Nk, heads · d]`,
+/// `v [B, Nk, heads · dv]` (head `h` in columns `h·d..(h + 1)·d`), whose rows may lie
+/// apart (a `narrow` of a fused projection): `out [B, Nq, heads · dv]`, no copy of the
+/// operands into `[B, heads, N, d]`. `None` where the kernels do not run it.
+pub(crate) fn attention_heads_cpu(
+    q: &Tensor,
+    k: &Tensor,
+    v: &Tensor,
+    heads: usize,
+    scale: f64,
+) -> Result<Option<Tensor>> {
+    if !super::dispatch::uses_kernels(&[q, k, v]) {
+        return Ok(None);
+    }
+    let (b, nq, cq) = q.dims3()?;
+    let (kb, nk, ck) = k.dims3()?;
+    let (vb, vn, cv) = v.dims3()?;
+    if heads == 0
+        || kb != b
+        || vb != b
+        || vn != nk
+        || nk == 0
+        || ck != cq
+        || cq % heads != 0
+        || cv % heads != 0
+    {
+        bail!(
+            "attention over {heads} heads: expected q [B, Nq, heads·d], k [B, Nk > 0, heads·d], v [B, Nk, heads·dv], found {:?}, {:?}, {:?}",
+            q.dims(),
+            k.dims(),
+            v.dims()
+        )
+    }
+    let (d, dv) = (cq / heads, cv / heads);
+    // rows may be strided, their values must be contiguous
+    let rows_dense = |t: &Tensor| -> Result<Tensor> {
+        if t.stride()[2] == 1 || t.dim(2)? == 1 {
+            Ok(t.clone())
+        } else {
+            t.contiguous()
+        }
+    };
+    let (q, k, v) = (rows_dense(q)?, rows_dense(k)?, rows_dense(v)?);
+    let layout_of = |t: &Tensor, width: usize| RowLayout {
+        batch_stride: t.stride()[0],
+        head_stride: width,
+        row_stride: t.stride()[1],
+    };
+    let dims = AttentionDims {
+        groups: b * heads,
+        queries: nq,
+        keys: nk,
+        head_dim: d,
+        value_dim: dv,
+    };
+    let layout = AttentionLayout {
+        heads,
+        q: layout_of(&q, d),
+        k: layout_of(&k, d),
+        v: layout_of(&v, dv),
+        out: RowLayout::heads(nq, cv, dv),
+    };
+    let mut out = crate::kernels::output_buffer(b * nq * cv);
+    {
+        let (qs, ql) = q.storage_and_layout();
+        let (ks, kl) = k.storage_and_layout();
+        let (vs, vl) = v.storage_and_layout();
+        let (qd, kd, vd) = (
+            host_f32_from(&qs, ql)?,
+            host_f32_from(&ks, kl)?,
+            host_f32_from(&vs, vl)?,
+        );
+        attention_slices(qd, kd, vd, &mut out, dims, layout, scale);
+    }
+    Ok(Some(Tensor::from_vec(out, (b, nq, cv), q.device())?))
+}
+
+/// A CPU f32 tensor's elements from its first one on (its layout says which are its).
+fn host_f32_from<'a>(
+    storage: &'a candle_core::Storage,
+    layout: &candle_core::Layout,
+) -> Result<&'a [f32]> {
+    match storage {
+        candle_core::Storage::Cpu(candle_core::CpuStorage::F32(data)) => {
+            Ok(&data[layout.start_offset()..])
+        }
+        _ => bail!("attention operand: not an f32 CPU tensor"),
+    }
+}
+
+/// The attention of `dims` on slices laid out as `layout`, in the current precision:
+/// bf16 on AMX / AVX512-BF16 where the CPU has them, the f32 microkernels otherwise.
+fn attention_slices(
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    out: &mut [f32],
+    dims: AttentionDims,
+    layout: AttentionLayout,
+    scale: f64,
+) {
+    let precision = crate::current_precision();
+    #[cfg(target_arch = "x86_64")]
+    if let (Precision::Bf16, Some(kernel)) = (precision, super::bf16::Bf16Kernel::detect()) {
+        if dims.head_dim * dims.queries * dims.value_dim * dims.groups > 0 {
+            super::count_flops(
+                2 * dims.groups * dims.queries * dims.keys * (dims.head_dim + dims.value_dim),
+            );
+            // SAFETY: `detect` names a kernel the CPU supports; the callers checked the
+            // shapes (`keys > 0`) and the kernel checks the slices against the layout.
+            unsafe { super::bf16::attention(kernel, q, k, v, out, dims, layout, scale as f32) };
+            return;
+        }
+    }
+    attention_with(
+        Tile::detect(),
+        q,
+        k,
+        v,
+        out,
+        dims,
+        layout,
+        scale as f32,
+        precision,
+    );
 }
 
 /// The output `[lead.., nq, dv]` as a tensor.
@@ -552,6 +838,7 @@ pub(crate) mod tests {
                 &v,
                 &mut out,
                 dims,
+                AttentionLayout::dense(dims),
                 scale as f32,
                 Precision::F32,
             );
@@ -603,6 +890,7 @@ pub(crate) mod tests {
                 &v,
                 &mut bf16,
                 dims,
+                AttentionLayout::dense(dims),
                 scale as f32,
                 Precision::Bf16,
             );
@@ -614,6 +902,7 @@ pub(crate) mod tests {
                 &v,
                 &mut f32_out,
                 dims,
+                AttentionLayout::dense(dims),
                 scale as f32,
                 Precision::F32,
             );

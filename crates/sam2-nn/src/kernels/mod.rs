@@ -24,8 +24,8 @@ mod softmax;
 pub use cpu::{cpu_level, detected_level, keep_freed_memory, CpuLevel};
 pub use depthwise::{depthwise_nhwc, DepthwiseDims};
 pub use dispatch::{backend, candle_product, uses_kernels, with_backend, Backend};
-pub(crate) use flash::attention_cpu;
-pub use flash::{attention_f32, AttentionDims, K_BLOCK, Q_BLOCK};
+pub(crate) use flash::{attention_cpu, attention_heads_cpu};
+pub use flash::{attention_f32, AttentionDims, AttentionLayout, RowLayout, K_BLOCK, Q_BLOCK};
 pub(crate) use gemm::{matmul, Epilogue};
 
 pub use gemm::{matmul_f32, Strides};
