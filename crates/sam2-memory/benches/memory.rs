@@ -2,7 +2,8 @@
 //! tiny at 1024² (64² features).
 //!
 //! `RAYON_NUM_THREADS=2 cargo bench -p sam2-memory --bench memory`
-//! Environment: `MEMORY_BENCH_ITERS` (default 3). Compare with
+//! Environment: `MEMORY_BENCH_ITERS` (default 3), `MEMORY_BENCH_PRECISION` (f32 |
+//! bf16 | auto, default f32), `MEMORY_BENCH_ONLY` (`attention` or `encoder`). Compare with
 //! `tools/bench_reference_memory.py` on the same machine in the same session.
 
 use candle_core::{Device, Tensor};
@@ -43,6 +44,10 @@ fn time<T>(label: &str, iters: usize, mut f: impl FnMut() -> T) {
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let iters: usize = env_or("MEMORY_BENCH_ITERS", 3);
+    let precision: sam2_nn::Precision = std::env::var("MEMORY_BENCH_PRECISION")
+        .unwrap_or_else(|_| "f32".into())
+        .parse()?;
+    let only = std::env::var("MEMORY_BENCH_ONLY").unwrap_or_default();
     let dev = Device::Cpu;
     let vb = seeded_var_builder(1, &dev);
     let cfg = MemoryAttentionConfig::default();
@@ -71,30 +76,40 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         })
         .collect::<candle_core::Result<_>>()?;
     println!(
-        "sam2.1 tiny memory path, {} threads",
-        candle_core::utils::get_num_threads()
+        "sam2.1 tiny memory path, {} threads, {}",
+        candle_core::utils::get_num_threads(),
+        precision.name()
     );
     let run = |m: &[SpatialMemory], p: &[ObjectPointer]| -> Tensor {
-        params
-            .condition_on_memory(&attn, &feat, &pos, false, m, p, None)
-            .unwrap()
+        sam2_nn::with_precision(precision, || {
+            params
+                .condition_on_memory(&attn, &feat, &pos, false, m, p, None)
+                .unwrap()
+        })
     };
-    time(
-        "memory attention, 1 memory + 1 pointer (4,100 tokens)",
-        iters,
-        || run(&mems[..1], &ptrs[..1]),
-    );
-    time(
-        "memory attention, full bank 7 memories + 16 pointers (28,736 tokens)",
-        iters,
-        || run(&mems, &ptrs),
-    );
+    if only != "encoder" {
+        time(
+            "memory attention, 1 memory + 1 pointer (4,100 tokens)",
+            iters,
+            || run(&mems[..1], &ptrs[..1]),
+        );
+        time(
+            "memory attention, full bank 7 memories + 16 pointers (28,736 tokens)",
+            iters,
+            || run(&mems, &ptrs),
+        );
+    }
+    if only == "attention" {
+        return Ok(());
+    }
     let logits = seeded_input(1, "mask", &[1, 1, 1024, 1024], &dev)?;
     let score = Tensor::new(&[[1f32]], &dev)?;
     time("memory encoder (incl. mask preprocessing)", iters, || {
-        params
-            .encode_new_memory(&encoder, &feat, &logits, &score, false)
-            .unwrap()
+        sam2_nn::with_precision(precision, || {
+            params
+                .encode_new_memory(&encoder, &feat, &logits, &score, false)
+                .unwrap()
+        })
     });
     Ok(())
 }

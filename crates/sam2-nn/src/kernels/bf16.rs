@@ -279,6 +279,11 @@ unsafe fn store_block(c: *mut f32, ldc: usize) {
 /// stride `lda` (elements), chunk `c` at column `32c`; `b` two VNNI panels (the second
 /// `b_panel` elements after the first), chunk `c` at `512c` elements.
 ///
+/// The panels usually come from L2 (the rows of `a` stay in L1 across a row of
+/// blocks), and a tile load cannot start before the products reading its register
+/// finish: the lines two chunks ahead of each panel (past its end: the next panels,
+/// which the next block reads) are prefetched into L1.
+///
 /// # Safety
 /// Tiles configured; `chunks ≥ 1`; the rows and panels hold `chunks` chunks.
 #[inline(always)]
@@ -290,6 +295,39 @@ unsafe fn dot_block(a: *const u16, lda: usize, b: *const u16, b_panel: usize, ch
             "2:",
             "tileloadd tmm4, [{a0} + {sa}*1]",
             "tileloadd tmm6, [{b0} + {sb}*1]",
+            "prefetcht0 [{b0} + 2048]",
+            "prefetcht0 [{b1} + 2048]",
+            "prefetcht0 [{b0} + 2112]",
+            "prefetcht0 [{b1} + 2112]",
+            "prefetcht0 [{b0} + 2176]",
+            "prefetcht0 [{b1} + 2176]",
+            "prefetcht0 [{b0} + 2240]",
+            "prefetcht0 [{b1} + 2240]",
+            "prefetcht0 [{b0} + 2304]",
+            "prefetcht0 [{b1} + 2304]",
+            "prefetcht0 [{b0} + 2368]",
+            "prefetcht0 [{b1} + 2368]",
+            "prefetcht0 [{b0} + 2432]",
+            "prefetcht0 [{b1} + 2432]",
+            "prefetcht0 [{b0} + 2496]",
+            "prefetcht0 [{b1} + 2496]",
+            "prefetcht0 [{b0} + 2560]",
+            "prefetcht0 [{b1} + 2560]",
+            "prefetcht0 [{b0} + 2624]",
+            "prefetcht0 [{b1} + 2624]",
+            "prefetcht0 [{b0} + 2688]",
+            "prefetcht0 [{b1} + 2688]",
+            "prefetcht0 [{b0} + 2752]",
+            "prefetcht0 [{b1} + 2752]",
+            "prefetcht0 [{b0} + 2816]",
+            "prefetcht0 [{b1} + 2816]",
+            "prefetcht0 [{b0} + 2880]",
+            "prefetcht0 [{b1} + 2880]",
+            "prefetcht0 [{b0} + 2944]",
+            "prefetcht0 [{b1} + 2944]",
+            "prefetcht0 [{b0} + 3008]",
+            "prefetcht0 [{b1} + 3008]",
+
             "tdpbf16ps tmm0, tmm4, tmm6",
             "tileloadd tmm7, [{b1} + {sb}*1]",
             "tdpbf16ps tmm1, tmm4, tmm7",
@@ -915,7 +953,7 @@ unsafe fn query_block(
 ///
 /// # Safety
 /// The CPU must have AVX-512 F and BF16.
-#[target_feature(enable = "avx512f,avx512bf16")]
+#[target_feature(enable = "avx512f,avx512bf16,fma")]
 unsafe fn online_softmax_row(
     scores: &[f32],
     scale: f32,
@@ -924,7 +962,7 @@ unsafe fn online_softmax_row(
     acc: &mut [f32],
     weights: &mut [u16],
 ) {
-    use super::softmax::exp_nonpositive_x16;
+    use super::softmax::exp_nonpositive_fma_x16;
     use std::arch::x86_64::*;
     const LANES: usize = 16;
     debug_assert!(weights.len().is_multiple_of(LANES) && weights.len() >= scores.len());
@@ -955,7 +993,7 @@ unsafe fn online_softmax_row(
         for i in (0..weights.len()).step_by(LANES) {
             let v = _mm512_mask_loadu_ps(minus_inf, lanes(i), scores.as_ptr().add(i));
             // e^{-inf} = 0 past the scores
-            let e = exp_nonpositive_x16(_mm512_sub_ps(_mm512_mul_ps(v, scale_v), m_v));
+            let e = exp_nonpositive_fma_x16(_mm512_fmsub_ps(v, scale_v, m_v));
             total = _mm512_add_ps(total, e);
             // the weights are 0 or normal floats, which the conversion rounds to
             // nearest even as `bf16_bits` does

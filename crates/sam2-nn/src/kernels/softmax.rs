@@ -40,28 +40,28 @@ pub fn exp_nonpositive(x: f32) -> f32 {
     }
 }
 
-/// [`exp_nonpositive`] on 16 lanes: the same operations in the same order (no fused
-/// multiply-adds), so the same values lane by lane.
+/// `e^x` for `x ≤ 0` on 16 lanes with fused multiply-adds and `vscalefps`: the
+/// polynomial of [`exp_nonpositive`] (the same accuracy, not the same last bits),
+/// flushed to 0 below −60 the same way, in about half the instructions. For the
+/// softmax weights of the bf16 attention, whose products round them to bf16 anyway.
 ///
 /// # Safety
 /// The CPU must have AVX-512 F.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-pub(crate) unsafe fn exp_nonpositive_x16(
+pub(crate) unsafe fn exp_nonpositive_fma_x16(
     x: std::arch::x86_64::__m512,
 ) -> std::arch::x86_64::__m512 {
     use std::arch::x86_64::*;
     let c = _mm512_set1_ps;
-    let round = c(12_582_912.0);
-    let flush = c(-60.0);
-    let tiny = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(x, flush);
-    let x = _mm512_mask_blend_ps(tiny, x, flush);
-    let t = _mm512_add_ps(_mm512_mul_ps(x, c(std::f32::consts::LOG2_E)), round);
-    let n = _mm512_sub_ps(t, round);
-    let ni = _mm512_sub_epi32(_mm512_castps_si512(t), _mm512_castps_si512(round));
-    let r = _mm512_sub_ps(x, _mm512_mul_ps(n, c(0.693_359_4)));
-    let r = _mm512_sub_ps(r, _mm512_mul_ps(n, c(-2.121_944_4e-4)));
+    let keep = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(x, c(-60.0));
+    let x = _mm512_max_ps(x, c(-60.0));
+    let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(
+        _mm512_mul_ps(x, c(std::f32::consts::LOG2_E)),
+    );
+    let r = _mm512_fnmadd_ps(n, c(0.693_359_4), x);
+    let r = _mm512_fnmadd_ps(n, c(-2.121_944_4e-4), r);
     let mut p = c(1.987_569_1e-4);
     for k in [
         1.398_199_9e-3,
@@ -70,17 +70,10 @@ pub(crate) unsafe fn exp_nonpositive_x16(
         0.166_666_65,
         0.5,
     ] {
-        p = _mm512_add_ps(_mm512_mul_ps(p, r), c(k));
+        p = _mm512_fmadd_ps(p, r, c(k));
     }
-    let y = _mm512_add_ps(
-        _mm512_add_ps(_mm512_mul_ps(_mm512_mul_ps(p, r), r), r),
-        c(1.0),
-    );
-    let two_n = _mm512_castsi512_ps(_mm512_slli_epi32::<23>(_mm512_add_epi32(
-        ni,
-        _mm512_set1_epi32(127),
-    )));
-    _mm512_maskz_mov_ps(!tiny, _mm512_mul_ps(y, two_n))
+    let y = _mm512_fmadd_ps(p, _mm512_mul_ps(r, r), _mm512_add_ps(r, c(1.0)));
+    _mm512_maskz_mov_ps(keep, _mm512_scalef_ps(y, n))
 }
 
 #[inline(always)]
@@ -177,38 +170,62 @@ mod tests {
 
     #[cfg(target_arch = "x86_64")]
     #[test]
-    fn vector_exp_equals_the_scalar_one() {
+    fn fused_vector_exp_is_as_accurate() {
         use std::arch::x86_64::*;
         if !std::is_x86_feature_detected!("avx512f") {
             return;
         }
-        let mut xs: Vec<f32> = (0..40_000).map(|i| -(i as f32) * 0.0017).collect();
-        xs.extend([
-            0.0,
-            -0.0,
-            -60.0,
-            -60.000_004,
-            -59.999_996,
-            -1e30,
-            f32::NEG_INFINITY,
-            f32::NAN,
-        ]);
-        xs.resize(xs.len().next_multiple_of(16), -3.25);
+        let mut worst = 0f64;
+        let xs: Vec<f32> = (0..200_000)
+            .map(|i| -(i as f32) * 60.0 / 200_000.0)
+            .collect();
         for chunk in xs.chunks_exact(16) {
             let mut got = [0f32; 16];
             // SAFETY: AVX-512 F checked above; 16 lanes in and out.
             unsafe {
-                let v = exp_nonpositive_x16(_mm512_loadu_ps(chunk.as_ptr()));
-                _mm512_storeu_ps(got.as_mut_ptr(), v);
-            }
+                _mm512_storeu_ps(
+                    got.as_mut_ptr(),
+                    exp_nonpositive_fma_x16(_mm512_loadu_ps(chunk.as_ptr())),
+                )
+            };
             for (&x, g) in chunk.iter().zip(got) {
-                let want = exp_nonpositive(x);
-                assert!(
-                    g.to_bits() == want.to_bits() || (g.is_nan() && want.is_nan()),
-                    "exp({x}): {g} vs {want}"
-                );
+                let want = (x as f64).exp();
+                worst = worst.max((g as f64 - want).abs() / want);
             }
         }
+        assert!(worst < 4e-7, "worst relative error {worst:e}");
+        let edge = [
+            0.0,
+            -60.0,
+            -60.5,
+            -1e30,
+            f32::NEG_INFINITY,
+            -0.0,
+            -1e-20,
+            -59.99,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        ];
+        let mut got = [0f32; 16];
+        // SAFETY: as above.
+        unsafe {
+            _mm512_storeu_ps(
+                got.as_mut_ptr(),
+                exp_nonpositive_fma_x16(_mm512_loadu_ps(edge.as_ptr())),
+            )
+        };
+        assert_eq!(got[0], 1.0);
+        assert!(got[1] > 0.0 && (got[1] as f64 / (-60f64).exp() - 1.0).abs() < 1e-6);
+        assert_eq!(&got[2..5], &[0.0, 0.0, 0.0]);
+        assert_eq!(got[5], 1.0);
+        assert_eq!(got[6], 1.0);
+        assert!(got[7] > 0.0);
     }
 
     #[test]
