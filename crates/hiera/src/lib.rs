@@ -33,4 +33,4 @@ pub use image_encoder::{ImageEncoder, ImageEncoderOutput};
 pub use interpolate::interpolate_bicubic;
 pub use neck::FpnNeck;
 pub use trunk::Hiera;
-pub use window::{window_partition, window_unpartition};
+pub use window::{window_partition, window_unpartition, window_unpartition_pieces};

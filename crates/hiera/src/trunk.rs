@@ -8,10 +8,10 @@
 use crate::config::{BlockSpec, HieraConfig};
 use crate::error::{HieraError, Result};
 use crate::interpolate::interpolate_bicubic;
-use crate::window::{window_partition, window_unpartition};
+use crate::window::{window_partition, window_unpartition_pieces};
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{LayerNorm, Linear, VarBuilder};
-use sam2_nn::kernels::max_pool_nhwc;
+use sam2_nn::kernels::{dense_f32, max_pool_nhwc};
 use sam2_nn::{attention_heads, linear, Activation, Mlp, MlpConfig};
 use std::collections::HashMap;
 use std::sync::Mutex;
@@ -57,11 +57,12 @@ pub fn max_pool_channels_last(x: &Tensor, stride: [usize; 2]) -> Result<Tensor> 
         let mut out = vec![0f32; n * ho * wo * c];
         {
             let (storage, layout) = x.storage_and_layout();
-            let candle_core::Storage::Cpu(candle_core::CpuStorage::F32(data)) = &*storage else {
-                unreachable!("a CPU f32 tensor")
-            };
-            let (start, end) = layout.contiguous_offsets().expect("contiguous just above");
-            max_pool_nhwc(&data[start..end], (n, h, w, c), (sh, sw), &mut out);
+            max_pool_nhwc(
+                dense_f32(&storage, layout)?,
+                (n, h, w, c),
+                (sh, sw),
+                &mut out,
+            );
         }
         return Ok(Tensor::from_vec(out, (n, ho, wo, c), x.device())?);
     }
@@ -108,19 +109,28 @@ impl MultiScaleAttention {
 
     /// `[B, H, W, C] -> [B, H', W', C_out]`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let pieces = self.forward_pieces(x)?;
+        if pieces.len() == 1 {
+            return Ok(pieces.into_iter().next().expect("one piece"));
+        }
+        Ok(Tensor::cat(&pieces, 0)?)
+    }
+
+    /// [`Self::forward`] as consecutive pieces along `B`: windows are independent and
+    /// run in groups so that every intermediate stays small (the allocator then reuses
+    /// its buffers instead of mapping fresh pages); the window unpartition reads the
+    /// pieces without concatenating them.
+    pub fn forward_pieces(&self, x: &Tensor) -> Result<Vec<Tensor>> {
         let (b, h, w, _) = x.dims4()?;
-        // Windows are independent: process them in groups so that every intermediate
-        // stays small (the allocator then reuses its buffers instead of mapping fresh pages).
         let per_window = h * w * 3 * self.dim_out;
         let group = (CHUNK_ELEMS / per_window).clamp(1, b);
         if group >= b {
-            return self.forward_group(x);
+            return Ok(vec![self.forward_group(x)?]);
         }
-        let outs = (0..b)
+        (0..b)
             .step_by(group)
             .map(|start| self.forward_group(&x.narrow(0, start, group.min(b - start))?))
-            .collect::<Result<Vec<_>>>()?;
-        Ok(Tensor::cat(&outs, 0)?)
+            .collect()
     }
 
     fn forward_group(&self, x: &Tensor) -> Result<Tensor> {
@@ -214,7 +224,7 @@ impl MultiScaleBlock {
         let ws = self.spec.window_size;
         let y = if ws > 0 {
             let (windows, _) = window_partition(&xn, ws)?;
-            let y = self.attn.forward(&windows)?;
+            let y = self.attn.forward_pieces(&windows)?;
             // after query pooling the windows (and the map) shrink by the stride
             let ws_out = match self.spec.q_stride {
                 Some([s, _]) => ws / s,
@@ -222,7 +232,7 @@ impl MultiScaleBlock {
             };
             let (ho, wo) = (shortcut.dim(1)?, shortcut.dim(2)?);
             let pad_hw = (ho.div_ceil(ws_out) * ws_out, wo.div_ceil(ws_out) * ws_out);
-            window_unpartition(&y, ws_out, pad_hw, (ho, wo))?
+            window_unpartition_pieces(&y, ws_out, pad_hw, (ho, wo))?
         } else {
             self.attn.forward(&xn)?
         };

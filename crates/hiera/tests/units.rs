@@ -4,7 +4,7 @@
 
 use candle_core::{Device, IndexOp, Tensor};
 use hiera::interpolate_bicubic;
-use hiera::{window_partition, window_unpartition};
+use hiera::{window_partition, window_unpartition, window_unpartition_pieces};
 use hiera::{Hiera, Variant};
 use sam2_nn::{PositionEmbeddingSine, PositionEmbeddingSineConfig};
 use sam2_testkit::{fixtures_dir, seeded_var_builder, Fixture};
@@ -85,6 +85,38 @@ fn window_round_trip_is_exact() {
         let back = window_unpartition(&windows, ws, pad_hw, (h, w)).unwrap();
         assert_eq!(back.dims(), x.dims());
         assert_eq!(max_abs_diff(&back, &x), 0.0, "{h}x{w} window {ws}");
+    }
+}
+
+/// The parallel kernels and candle's ops give the same windows, and windows in
+/// pieces unpartition as the whole.
+#[test]
+fn window_kernels_equal_candle_ops_and_pieces_equal_the_whole() {
+    use sam2_nn::kernels::{with_backend, Backend};
+    let dev = Device::Cpu;
+    for (h, w, ws) in [(10, 13, 4), (64, 64, 14), (5, 9, 7)] {
+        let x = Tensor::randn(0f32, 1., (2, h, w, 3), &dev).unwrap();
+        let (kernel, pad) = window_partition(&x, ws).unwrap();
+        let (candle, pad_c) =
+            with_backend(Backend::CandleOps, || window_partition(&x, ws)).unwrap();
+        assert_eq!((pad, kernel.dims()), (pad_c, candle.dims()));
+        assert_eq!(max_abs_diff(&kernel, &candle), 0.0);
+        let n = kernel.dim(0).unwrap();
+        let pieces = [
+            kernel.narrow(0, 0, n / 3).unwrap(),
+            kernel.narrow(0, n / 3, n - n / 3).unwrap(),
+        ];
+        for backend in [Backend::Kernels, Backend::CandleOps] {
+            let back = with_backend(backend, || {
+                window_unpartition_pieces(&pieces, ws, pad, (h, w))
+            })
+            .unwrap();
+            assert_eq!(
+                max_abs_diff(&back, &x),
+                0.0,
+                "{backend:?} {h}x{w} window {ws}"
+            );
+        }
     }
 }
 

@@ -20,6 +20,7 @@ mod norm;
 pub(crate) mod pointwise;
 mod pool;
 mod softmax;
+mod window;
 
 pub use cpu::{cpu_level, detected_level, keep_freed_memory, CpuLevel};
 pub use depthwise::{depthwise_nhwc, DepthwiseDims};
@@ -33,14 +34,13 @@ pub use norm::layer_norm_channels_first;
 pub use pointwise::{erf, gelu};
 pub use pool::max_pool_nhwc;
 pub use softmax::{exp_nonpositive, softmax_last_dim_owned};
+pub use window::{window_partition_nhwc, window_unpartition_nhwc};
 
 use candle_core::{CpuStorage, Layout, Storage};
 
-/// The elements of a dense f32 CPU tensor's storage.
-pub(crate) fn dense_f32<'a>(
-    storage: &'a Storage,
-    layout: &Layout,
-) -> candle_core::Result<&'a [f32]> {
+/// The elements of a dense f32 CPU tensor's storage (for the model crates' calls of
+/// these kernels: `let (s, l) = t.storage_and_layout(); dense_f32(&s, l)`).
+pub fn dense_f32<'a>(storage: &'a Storage, layout: &Layout) -> candle_core::Result<&'a [f32]> {
     match (storage, layout.contiguous_offsets()) {
         (Storage::Cpu(CpuStorage::F32(data)), Some((start, end))) => Ok(&data[start..end]),
         _ => candle_core::bail!("kernel operand: not a dense f32 CPU tensor"),
