@@ -559,6 +559,22 @@ pub(crate) unsafe fn matmul(
     };
     let row_split = m.div_ceil(task_rows);
     let out_ptr = SendPtr(out.as_mut_ptr());
+    // Where several tasks share rows of `a`, they are converted once beforehand
+    // (rows padded to whole blocks); otherwise each task converts its own rows, which
+    // then stay in its cache.
+    let a_bf16: Option<Vec<u16>> = (col_split > 1).then(|| {
+        let mut converted = super::output_buffer(row_split * task_rows * k_pad);
+        converted
+            .par_chunks_mut(task_rows * k_pad)
+            .enumerate()
+            .for_each(|(i, dst)| {
+                let r0 = i * task_rows;
+                let rows = task_rows.min(m - r0);
+                pack_rows(&a[r0 * k..(r0 + rows) * k], k, rows, k, k_pad, dst);
+                dst[rows * k_pad..].fill(0);
+            });
+        converted
+    });
     let run = |t: usize| {
         let (i, j) = (t / col_split, t % col_split);
         let r0 = i * task_rows;
@@ -569,20 +585,33 @@ pub(crate) unsafe fn matmul(
             return;
         }
         // SAFETY: tasks write disjoint blocks of `out [m, n]`; the CPU supports the
-        // kernel (caller).
+        // kernel (caller); the converted rows are padded to whole blocks with zeros.
         unsafe {
-            matmul_block(
-                kernel,
-                &a[r0 * k..(r0 + rows) * k],
-                k,
-                &packed,
-                k_pad,
-                out_ptr.get().add(r0 * n),
-                n,
-                (r0, rows),
-                (c0, cols),
-                epilogue,
-            )
+            match &a_bf16 {
+                Some(converted) => matmul_rows(
+                    kernel,
+                    &converted[r0 * k_pad..(r0 + task_rows) * k_pad],
+                    &packed,
+                    k_pad,
+                    out_ptr.get().add(r0 * n),
+                    n,
+                    (r0, rows),
+                    (c0, cols),
+                    epilogue,
+                ),
+                None => matmul_block(
+                    kernel,
+                    &a[r0 * k..(r0 + rows) * k],
+                    k,
+                    &packed,
+                    k_pad,
+                    out_ptr.get().add(r0 * n),
+                    n,
+                    (r0, rows),
+                    (c0, cols),
+                    epilogue,
+                ),
+            }
         };
     };
     if threads == 1 || m * n * k < SERIAL_WORK {

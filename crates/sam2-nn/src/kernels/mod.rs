@@ -47,21 +47,26 @@ pub fn dense_f32<'a>(storage: &'a Storage, layout: &Layout) -> candle_core::Resu
     }
 }
 
-/// A buffer of `len` floats for a kernel to overwrite whole: the products and the
-/// attention write every element of their output before anything reads it, so the
-/// buffer is not zeroed first (a large output's `memset` cost as much as a small
-/// product). Only for those kernels' outputs.
-pub(crate) fn output_buffer(len: usize) -> Vec<f32> {
+/// A buffer of `len` values for a kernel to overwrite whole: the products, the
+/// attention and the copies write every element of their output before anything reads
+/// it, so the buffer is not zeroed first (a large output's `memset` cost as much as a
+/// small product, on one thread). Only for such outputs, and only of plain numbers.
+pub(crate) fn output_buffer<T: PlainNumber>(len: usize) -> Vec<T> {
     let mut out = Vec::with_capacity(len);
-    // SAFETY: `f32` has no invalid bit patterns and the capacity is `len`; the callers
-    // pass the buffer to a kernel that writes every element before any is read (as
-    // candle's own CPU `alloc_uninit`).
+    // SAFETY: `T` is a plain number (every bit pattern valid) and the capacity is
+    // `len`; the callers pass the buffer to a kernel that writes every element before
+    // any is read (as candle's own CPU `alloc_uninit`).
     #[allow(clippy::uninit_vec)]
     unsafe {
         out.set_len(len)
     };
     out
 }
+
+/// Types every bit pattern of which is a value ([`output_buffer`]).
+pub(crate) trait PlainNumber: Copy {}
+impl PlainNumber for f32 {}
+impl PlainNumber for u16 {}
 
 /// A raw pointer that may cross threads, for kernels whose tasks write disjoint
 /// (but interleaved) parts of one output.
