@@ -12,7 +12,7 @@ use crate::window::{window_partition, window_unpartition_pieces};
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{LayerNorm, Linear, VarBuilder};
 use sam2_nn::kernels::{dense_f32, max_pool_nhwc};
-use sam2_nn::{attention_heads, linear, Activation, Mlp, MlpConfig};
+use sam2_nn::{add, attention_heads, linear, Activation, Mlp, MlpConfig};
 use std::collections::HashMap;
 use std::sync::Mutex;
 
@@ -236,9 +236,9 @@ impl MultiScaleBlock {
         } else {
             self.attn.forward(&xn)?
         };
-        let x = (shortcut + y)?;
+        let x = add(&shortcut, &y)?;
         let m = self.mlp.forward(&self.norm2.forward(&x)?)?;
-        Ok((x + m)?)
+        Ok(add(&x, &m)?)
     }
 }
 

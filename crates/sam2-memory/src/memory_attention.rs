@@ -186,7 +186,7 @@ impl MemoryAttentionLayer {
         } else {
             t.clone()
         };
-        let tgt = (tgt + self.self_attn.forward(&qk, &qk, &t, 0)?)?;
+        let tgt = sam2_nn::add(&tgt, &self.self_attn.forward(&qk, &qk, &t, 0)?)?;
 
         let t = self.norm2.forward(&tgt)?;
         let q = if self.pos_enc_at_cross_attn_queries {
@@ -194,15 +194,17 @@ impl MemoryAttentionLayer {
         } else {
             t
         };
-        let tgt = (&tgt
-            + self
+        let tgt = sam2_nn::add(
+            &tgt,
+            &self
                 .cross_attn_image
-                .forward(&q, memory_keys, memory, num_k_exclude_rope)?)?;
+                .forward(&q, memory_keys, memory, num_k_exclude_rope)?,
+        )?;
 
         let t = self.norm3.forward(&tgt)?;
         let t = linear_act(&self.linear1, &t, self.activation)?;
         let t = linear(&self.linear2, &t)?;
-        Ok((tgt + t)?)
+        Ok(sam2_nn::add(&tgt, &t)?)
     }
 }
 

@@ -117,6 +117,26 @@ fn linear_then(layer: &Linear, x: &Tensor, act: Option<Activation>) -> Result<Te
     Tensor::from_vec(out, out_dims, x.device())
 }
 
+/// `a + b` for tensors of one shape: on the kernels' path (CPU f32, both dense) on all
+/// threads into a fresh buffer (candle's add of two large tensors runs largely on the
+/// calling thread); candle's op otherwise. The residual connections of the blocks.
+pub fn add(a: &Tensor, b: &Tensor) -> Result<Tensor> {
+    if a.dims() != b.dims()
+        || !crate::kernels::uses_kernels(&[a, b])
+        || !a.is_contiguous()
+        || !b.is_contiguous()
+    {
+        return a + b;
+    }
+    let mut out = crate::kernels::output_buffer(a.elem_count());
+    {
+        let (sa, la) = a.storage_and_layout();
+        let (sb, lb) = b.storage_and_layout();
+        crate::kernels::pointwise::add_into(dense_f32(&sa, la)?, dense_f32(&sb, lb)?, &mut out);
+    }
+    Tensor::from_vec(out, a.dims(), a.device())
+}
+
 /// [`linear`] on candle's ops: the product in the current precision
 /// ([`crate::kernels::candle_product`]), the bias added in f32.
 fn linear_candle(layer: &Linear, x: &Tensor) -> Result<Tensor> {
@@ -145,6 +165,21 @@ mod tests {
     use super::*;
     use candle_core::Module;
     use sam2_testkit::max_abs_diff;
+
+    /// The parallel add equals candle's, exactly; other layouts and broadcasts take
+    /// candle's op.
+    #[test]
+    fn add_matches_candle() {
+        let dev = candle_core::Device::Cpu;
+        let a = Tensor::randn(0f32, 1.0, (3, 70_001), &dev).unwrap();
+        let b = Tensor::randn(0f32, 1.0, (3, 70_001), &dev).unwrap();
+        assert_eq!(max_abs_diff(&add(&a, &b).unwrap(), &(&a + &b).unwrap()), 0.0);
+        let t = b.t().unwrap().t().unwrap();
+        assert_eq!(max_abs_diff(&add(&a, &t).unwrap(), &(&a + &b).unwrap()), 0.0);
+        let bt = Tensor::randn(0f32, 1.0, (70_001, 3), &dev).unwrap().t().unwrap();
+        assert_eq!(max_abs_diff(&add(&a, &bt).unwrap(), &(&a + &bt).unwrap()), 0.0);
+        assert!(add(&a, &Tensor::zeros(3, DType::F32, &dev).unwrap()).is_err());
+    }
 
     #[test]
     fn gelu_matches_candle() {

@@ -129,7 +129,7 @@ impl Conv2d {
         let o = self.cfg.out_channels;
         let kk = c * self.cfg.kernel * self.cfg.kernel;
         let pixels = ho * wo;
-        let mut out = vec![0f32; b * o * pixels];
+        let mut out = crate::kernels::output_buffer(b * o * pixels);
         let epilogue = Epilogue {
             bias: None,
             row_bias: Some(bias),
@@ -160,7 +160,7 @@ impl Conv2d {
             let x = x.contiguous()?;
             let (storage, layout) = x.storage_and_layout();
             let data = dense_f32(&storage, layout)?;
-            let mut cols = vec![0f32; kk * pixels];
+            let mut cols = crate::kernels::output_buffer(kk * pixels);
             for (bi, o_b) in out.chunks_exact_mut(o * pixels).enumerate() {
                 self.im2col(
                     &data[bi * c * h * w..(bi + 1) * c * h * w],

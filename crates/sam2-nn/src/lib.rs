@@ -37,7 +37,7 @@ mod norm;
 mod position_encoding;
 mod precision;
 
-pub use activation::{linear, linear_act, Activation};
+pub use activation::{add, linear, linear_act, Activation};
 pub use attention::{attention, attention_heads, Attention, AttentionConfig};
 pub use conv::{Conv2d, Conv2dConfig, ConvTranspose2x2, DepthwiseConv2d};
 pub use error::{NnError, Result};

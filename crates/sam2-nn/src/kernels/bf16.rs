@@ -476,13 +476,18 @@ fn pack_vnni(
     n_pad: usize,
 ) -> Vec<u16> {
     let panel_len = k_pad * 16;
-    let mut data = vec![0u16; n_pad / 16 * panel_len];
+    // every panel is written whole: by the transpose, or zeroed first
+    let mut data = super::output_buffer(n_pad / 16 * panel_len);
     let pack_panel = |(p, dst): (usize, &mut [u16])| {
         let c0 = p * 16;
         if c0 >= n {
+            dst.fill(0);
             return;
         }
         let cols = 16.min(n - c0);
+        if strides.k_stride != 1 {
+            dst.fill(0);
+        }
         if strides.k_stride == 1 {
             // columns of `b` are contiguous along `k` (a linear layer's weight, keys)
             let first = c0 * strides.n_stride;

@@ -134,3 +134,23 @@ mod tests {
         assert_eq!(erf(-10.0), -erf(10.0));
     }
 }
+
+crate::multiversion! {
+    fn add_slices(a: &[f32], b: &[f32], out: &mut [f32]) {
+        for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
+            *o = x + y;
+        }
+    }
+}
+
+/// `out = a + b` element-wise on all threads (`out` is overwritten whole).
+///
+/// # Panics
+/// If the lengths differ.
+pub(crate) fn add_into(a: &[f32], b: &[f32], out: &mut [f32]) {
+    assert!(a.len() == b.len() && a.len() == out.len(), "add: lengths");
+    const CHUNK: usize = 1 << 14;
+    out.par_chunks_mut(CHUNK)
+        .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
+        .for_each(|(o, (x, y))| add_slices(x, y, o));
+}
