@@ -186,7 +186,7 @@ impl MemoryAttentionLayer {
         } else {
             t.clone()
         };
-        let tgt = sam2_nn::add(&tgt, &self.self_attn.forward(&qk, &qk, &t, 0)?)?;
+        let tgt = sam2_nn::add(tgt, &self.self_attn.forward(&qk, &qk, &t, 0)?)?;
 
         let t = self.norm2.forward(&tgt)?;
         let q = if self.pos_enc_at_cross_attn_queries {
