@@ -11,7 +11,7 @@ use crate::interpolate::interpolate_bicubic;
 use crate::window::{window_partition, window_unpartition_pieces};
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{LayerNorm, Linear, VarBuilder};
-use sam2_nn::kernels::{dense_f32, max_pool_nhwc};
+use sam2_nn::kernels::{dense_f32, max_pool_nhwc, max_pool_nhwc_strided};
 use sam2_nn::{add, attention_heads, linear, Activation, Mlp, MlpConfig};
 use std::collections::HashMap;
 use std::sync::Mutex;
@@ -146,9 +146,21 @@ impl MultiScaleAttention {
         let (mut ho, mut wo) = (h, w);
         if let Some(stride) = self.q_stride {
             // pooling is per channel, so the heads can stay side by side
-            let pooled = max_pool_channels_last(&q.reshape((b, h, w, c))?, stride)?;
-            (ho, wo) = (pooled.dim(1)?, pooled.dim(2)?);
-            q = pooled.reshape((b, ho * wo, c))?;
+            (ho, wo) = (h / stride[0], w / stride[1]);
+            q = if sam2_nn::kernels::uses_kernels(&[&qkv]) {
+                // the queries pooled where they lie in the fused projection
+                let (storage, layout) = qkv.storage_and_layout();
+                let pooled = max_pool_nhwc_strided(
+                    dense_f32(&storage, layout)?,
+                    (b, h, w, c),
+                    3 * c,
+                    (stride[0], stride[1]),
+                );
+                Tensor::from_vec(pooled, (b, ho * wo, c), qkv.device())?
+            } else {
+                max_pool_channels_last(&q.reshape((b, h, w, c))?, stride)?
+                    .reshape((b, ho * wo, c))?
+            };
         }
         let out = attention_heads(&q, &k, &v, nh, 1.0 / (hd as f64).sqrt())?; // [B, N', C]
         Ok(linear(&self.proj, &out.reshape((b, ho, wo, c))?)?)
@@ -352,7 +364,12 @@ impl Hiera {
         self.check_input(x)?;
         let x = self.patch_embed.forward(x)?;
         let (_, h, w, _) = x.dims4()?;
-        let mut x = x.broadcast_add(&self.pos_embed(h, w)?)?;
+        let pos = self.pos_embed(h, w)?;
+        let mut x = if x.dims() == pos.dims() {
+            add(&x.contiguous()?, &pos)?
+        } else {
+            x.broadcast_add(&pos)?
+        };
         let mut outputs = Vec::with_capacity(self.stage_ends.len());
         for (i, blk) in self.blocks.iter().enumerate() {
             x = blk.forward(&x)?;

@@ -173,11 +173,23 @@ mod tests {
         let dev = candle_core::Device::Cpu;
         let a = Tensor::randn(0f32, 1.0, (3, 70_001), &dev).unwrap();
         let b = Tensor::randn(0f32, 1.0, (3, 70_001), &dev).unwrap();
-        assert_eq!(max_abs_diff(&add(&a, &b).unwrap(), &(&a + &b).unwrap()), 0.0);
+        assert_eq!(
+            max_abs_diff(&add(&a, &b).unwrap(), &(&a + &b).unwrap()),
+            0.0
+        );
         let t = b.t().unwrap().t().unwrap();
-        assert_eq!(max_abs_diff(&add(&a, &t).unwrap(), &(&a + &b).unwrap()), 0.0);
-        let bt = Tensor::randn(0f32, 1.0, (70_001, 3), &dev).unwrap().t().unwrap();
-        assert_eq!(max_abs_diff(&add(&a, &bt).unwrap(), &(&a + &bt).unwrap()), 0.0);
+        assert_eq!(
+            max_abs_diff(&add(&a, &t).unwrap(), &(&a + &b).unwrap()),
+            0.0
+        );
+        let bt = Tensor::randn(0f32, 1.0, (70_001, 3), &dev)
+            .unwrap()
+            .t()
+            .unwrap();
+        assert_eq!(
+            max_abs_diff(&add(&a, &bt).unwrap(), &(&a + &bt).unwrap()),
+            0.0
+        );
         assert!(add(&a, &Tensor::zeros(3, DType::F32, &dev).unwrap()).is_err());
     }
 

@@ -32,7 +32,7 @@ pub(crate) use gemm::{matmul, Epilogue};
 pub use gemm::{matmul_f32, Strides};
 pub use norm::layer_norm_channels_first;
 pub use pointwise::{erf, gelu};
-pub use pool::max_pool_nhwc;
+pub use pool::{max_pool_nhwc, max_pool_nhwc_strided};
 pub use softmax::{exp_nonpositive, softmax_last_dim_owned};
 pub use window::{window_partition_nhwc, window_unpartition_nhwc};
 
