@@ -158,8 +158,11 @@ impl MultiScaleAttention {
                 );
                 Tensor::from_vec(pooled, (b, ho * wo, c), qkv.device())?
             } else {
-                max_pool_channels_last(&q.reshape((b, h, w, c))?, stride)?
-                    .reshape((b, ho * wo, c))?
+                max_pool_channels_last(&q.reshape((b, h, w, c))?, stride)?.reshape((
+                    b,
+                    ho * wo,
+                    c,
+                ))?
             };
         }
         let out = attention_heads(&q, &k, &v, nh, 1.0 / (hd as f64).sqrt())?; // [B, N', C]

@@ -25,12 +25,12 @@ fn pointwise_conv(in_dim: usize, out_dim: usize, vb: VarBuilder) -> Result<Linea
 
 /// `[B, C, H, W] -> [B, H, W, C]` (contiguous).
 fn to_nhwc(x: &Tensor) -> Result<Tensor> {
-    Ok(x.permute((0, 2, 3, 1))?.contiguous()?)
+    Ok(sam2_nn::channels_last(x)?)
 }
 
 /// `[B, H, W, C] -> [B, C, H, W]` (contiguous).
 fn to_nchw(x: &Tensor) -> Result<Tensor> {
-    Ok(x.permute((0, 3, 1, 2))?.contiguous()?)
+    Ok(sam2_nn::channels_first(x)?)
 }
 
 /// `MaskDownSampler`: `log_stride(total_stride)` × (conv `k`/`stride`/`padding`,
@@ -247,7 +247,7 @@ impl MemoryEncoder {
             candle_nn::ops::sigmoid(masks)?
         };
         let masks = to_nhwc(&self.mask_downsampler.forward(&masks)?)?;
-        let mut x = (linear(&self.pix_feat_proj, &to_nhwc(pix_feat)?)? + masks)?;
+        let mut x = sam2_nn::add(&linear(&self.pix_feat_proj, &to_nhwc(pix_feat)?)?, &masks)?;
         for block in &self.fuser {
             x = block.forward_nhwc(&x)?;
         }

@@ -211,12 +211,17 @@ impl MemoryParams {
         pred_masks_high_res: &Tensor,
         is_mask_from_pts: bool,
     ) -> Result<Tensor> {
+        let (scale, bias) = (
+            self.cfg.sigmoid_scale_for_mem_enc,
+            self.cfg.sigmoid_bias_for_mem_enc,
+        );
         let m = if self.cfg.binarize_mask_from_pts_for_mem_enc && is_mask_from_pts {
             pred_masks_high_res
                 .gt(0f64)?
                 .to_dtype(pred_masks_high_res.dtype())?
         } else {
-            candle_nn::ops::sigmoid(pred_masks_high_res)?
+            // sigmoid, scale and bias in one pass (the same values as the three ops)
+            return Ok(sam2_nn::sigmoid_affine(pred_masks_high_res, scale, bias)?);
         };
         let m = if self.cfg.sigmoid_scale_for_mem_enc != 1.0 {
             (m * self.cfg.sigmoid_scale_for_mem_enc)?

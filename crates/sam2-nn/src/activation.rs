@@ -137,6 +137,61 @@ pub fn add(a: &Tensor, b: &Tensor) -> Result<Tensor> {
     Tensor::from_vec(out, a.dims(), a.device())
 }
 
+/// `[B, C, H, W] → [B, H, W, C]`, contiguous: on the kernels' path a parallel tiled
+/// transpose (candle's strided copy runs on one thread); a view when `x` already is
+/// channels-last data seen channels-first.
+pub fn channels_last(x: &Tensor) -> Result<Tensor> {
+    let (b, c, h, w) = x.dims4()?;
+    let view = x.permute((0, 2, 3, 1))?;
+    if view.is_contiguous() || !crate::kernels::uses_kernels(&[x]) {
+        return view.contiguous();
+    }
+    let x = x.contiguous()?;
+    let (storage, layout) = x.storage_and_layout();
+    let out = crate::kernels::transpose_batched(dense_f32(&storage, layout)?, (b, c, h * w));
+    Tensor::from_vec(out, (b, h, w, c), x.device())
+}
+
+/// `[B, H, W, C] → [B, C, H, W]`, contiguous (the inverse of [`channels_last`]).
+pub fn channels_first(x: &Tensor) -> Result<Tensor> {
+    let (b, h, w, c) = x.dims4()?;
+    let view = x.permute((0, 3, 1, 2))?;
+    if view.is_contiguous() || !crate::kernels::uses_kernels(&[x]) {
+        return view.contiguous();
+    }
+    let x = x.contiguous()?;
+    let (storage, layout) = x.storage_and_layout();
+    let out = crate::kernels::transpose_batched(dense_f32(&storage, layout)?, (b, h * w, c));
+    Tensor::from_vec(out, (b, c, h, w), x.device())
+}
+
+/// `sigmoid(x) · scale + bias` element-wise (SAM 2's mask for the memory encoder,
+/// `sigmoid_scale_for_mem_enc`, `sigmoid_bias_for_mem_enc`): on the kernels' path in
+/// one pass on all threads, with the operations and rounding of candle's `sigmoid`
+/// then `affine` (the same values); candle's ops otherwise.
+pub fn sigmoid_affine(x: &Tensor, scale: f64, bias: f64) -> Result<Tensor> {
+    if !crate::kernels::uses_kernels(&[x]) {
+        let s = candle_nn::ops::sigmoid(x)?;
+        return s.affine(scale, bias);
+    }
+    let x = x.contiguous()?;
+    let (mul, add) = (scale as f32, bias as f32);
+    let mut out = crate::kernels::output_buffer(x.elem_count());
+    {
+        use rayon::prelude::*;
+        let (storage, layout) = x.storage_and_layout();
+        let src = dense_f32(&storage, layout)?;
+        out.par_chunks_mut(1 << 14)
+            .zip(src.par_chunks(1 << 14))
+            .for_each(|(o, s)| {
+                for (o, &v) in o.iter_mut().zip(s) {
+                    *o = (1.0 / ((-v).exp() + 1.0)) * mul + add;
+                }
+            });
+    }
+    Tensor::from_vec(out, x.dims(), x.device())
+}
+
 /// [`linear`] on candle's ops: the product in the current precision
 /// ([`crate::kernels::candle_product`]), the bias added in f32.
 fn linear_candle(layer: &Linear, x: &Tensor) -> Result<Tensor> {
@@ -191,6 +246,38 @@ mod tests {
             0.0
         );
         assert!(add(&a, &Tensor::zeros(3, DType::F32, &dev).unwrap()).is_err());
+    }
+
+    #[test]
+    fn channel_layouts_match_permutes() {
+        let dev = candle_core::Device::Cpu;
+        let x = Tensor::randn(0f32, 1.0, (2, 5, 7, 9), &dev).unwrap();
+        let cl = channels_last(&x).unwrap();
+        assert_eq!(cl.dims(), &[2, 7, 9, 5]);
+        let want = x.permute((0, 2, 3, 1)).unwrap().contiguous().unwrap();
+        assert_eq!(max_abs_diff(&cl, &want), 0.0);
+        assert_eq!(max_abs_diff(&channels_first(&cl).unwrap(), &x), 0.0);
+        // a channels-first view of channels-last data is already laid out
+        let view = cl.permute((0, 3, 1, 2)).unwrap();
+        assert_eq!(max_abs_diff(&channels_last(&view).unwrap(), &cl), 0.0);
+    }
+
+    #[test]
+    fn sigmoid_affine_equals_candle_ops() {
+        let dev = candle_core::Device::Cpu;
+        let x = (Tensor::randn(0f32, 8.0, (1, 1, 300, 301), &dev).unwrap())
+            .contiguous()
+            .unwrap();
+        for (scale, bias) in [(20.0, -10.0), (1.0, 0.0)] {
+            let want = candle_nn::ops::sigmoid(&x)
+                .unwrap()
+                .affine(scale, bias)
+                .unwrap();
+            assert_eq!(
+                max_abs_diff(&sigmoid_affine(&x, scale, bias).unwrap(), &want),
+                0.0
+            );
+        }
     }
 
     #[test]

@@ -209,11 +209,19 @@ impl Attention {
         linear(&self.out_proj, &x)
     }
 
-    /// `q [B, Nq, C]`, `k`/`v [B, Nk, C_kv]` -> `[B, Nq, C]`.
+    /// `q [B, Nq, C]`, `k`/`v [B, Nk, C_kv]` -> `[B, Nq, C]`. The heads are read
+    /// in place from the projections and written side by side ([`attention_heads`]):
+    /// the same products as [`Self::project`], [`attention`] and [`Self::output`].
     pub fn forward(&self, q: &Tensor, k: &Tensor, v: &Tensor) -> candle_core::Result<Tensor> {
-        let (q, k, v) = self.project(q, k, v)?;
         let scale = 1.0 / (self.head_dim() as f64).sqrt();
-        self.output(&attention(&q, &k, &v, scale)?)
+        let out = attention_heads(
+            &linear(&self.q_proj, q)?,
+            &linear(&self.k_proj, k)?,
+            &linear(&self.v_proj, v)?,
+            self.num_heads,
+            scale,
+        )?;
+        linear(&self.out_proj, &out)
     }
 }
 

@@ -284,8 +284,10 @@ impl DepthwiseConv2d {
         if !crate::kernels::uses_kernels(&[x]) {
             return self.forward_nhwc_ops(x);
         }
-        let input = x.flatten_all()?.to_vec1::<f32>()?;
-        let mut out = vec![0f32; input.len()];
+        let x = x.contiguous()?;
+        let (storage, layout) = x.storage_and_layout();
+        let input = crate::kernels::dense_f32(&storage, layout)?;
+        let mut out = crate::kernels::output_buffer(input.len());
         let dims = DepthwiseDims {
             batch: b,
             height: h,
@@ -293,7 +295,7 @@ impl DepthwiseConv2d {
             channels: c,
             kernel: self.k,
         };
-        depthwise_nhwc(&input, &self.taps, &self.bias_vec, &mut out, dims);
+        depthwise_nhwc(input, &self.taps, &self.bias_vec, &mut out, dims);
         Ok(Tensor::from_vec(out, (b, h, w, c), x.device())?)
     }
 

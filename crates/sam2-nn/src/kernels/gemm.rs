@@ -110,7 +110,8 @@ impl PackedB {
     ) -> Self {
         let nr = tile.nr();
         let panels = n.div_ceil(nr);
-        let mut data = vec![0f32; panels * k * nr];
+        // every row of every panel is written whole (zero past the last column)
+        let mut data = super::output_buffer(panels * k * nr);
         let pack_panel = |(p, dst): (usize, &mut [f32])| {
             let c0 = p * nr;
             let cols = nr.min(n - c0);
@@ -123,6 +124,7 @@ impl PackedB {
                         *v = b[base + j * strides.n_stride];
                     }
                 }
+                row[cols..].fill(0.0);
             }
             if round {
                 round_slice(dst);

@@ -20,6 +20,7 @@ mod norm;
 pub(crate) mod pointwise;
 mod pool;
 mod softmax;
+mod transpose;
 mod window;
 
 pub use cpu::{cpu_level, detected_level, keep_freed_memory, CpuLevel};
@@ -34,6 +35,7 @@ pub use norm::layer_norm_channels_first;
 pub use pointwise::{erf, gelu};
 pub use pool::{max_pool_nhwc, max_pool_nhwc_strided};
 pub use softmax::{exp_nonpositive, softmax_last_dim_owned};
+pub use transpose::transpose_batched;
 pub use window::{window_partition_nhwc, window_unpartition_nhwc};
 
 use candle_core::{CpuStorage, Layout, Storage};
