@@ -9,9 +9,7 @@ use crate::config::{MemoryAttentionConfig, MemoryAttentionLayerConfig, RoPEAtten
 use crate::error::{config_err, shape_err, value_err, Result};
 use candle_core::{Module, Tensor};
 use candle_nn::{LayerNorm, Linear, VarBuilder};
-use sam2_nn::{
-    attention, layer_norm, linear, linear_act, Activation, Attention, AttentionConfig, AxialRope,
-};
+use sam2_nn::{attention, layer_norm, mlp2, Activation, Attention, AttentionConfig, AxialRope};
 
 /// `RoPEAttention`: multi-head attention (the decoder's [`Attention`], same keys
 /// `q_proj`, `k_proj`, `v_proj`, `out_proj`) with the 2-D axial rotary encoding
@@ -202,8 +200,7 @@ impl MemoryAttentionLayer {
         )?;
 
         let t = self.norm3.forward(&tgt)?;
-        let t = linear_act(&self.linear1, &t, self.activation)?;
-        let t = linear(&self.linear2, &t)?;
+        let t = mlp2(&self.linear1, self.activation, &self.linear2, &t)?;
         Ok(sam2_nn::add(&tgt, &t)?)
     }
 }

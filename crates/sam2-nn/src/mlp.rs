@@ -1,7 +1,7 @@
 //! `sam2/modeling/sam2_utils.py::MLP`: the multi-layer perceptron of the Hiera
 //! blocks, the mask decoder's heads and transformer, and the object-pointer projection.
 
-use crate::activation::{linear, linear_act, Activation};
+use crate::activation::{linear, linear_act, mlp2, mlp2_is_fused, Activation};
 use crate::error::{config_err, Result};
 use candle_core::{Module, Tensor};
 use candle_nn::{Linear, VarBuilder};
@@ -80,6 +80,9 @@ impl Mlp {
     }
 
     fn run(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        if let ([fc1, fc2], false) = (self.layers.as_slice(), self.sigmoid_output) {
+            return mlp2(fc1, self.activation, fc2, x);
+        }
         let last = self.layers.len() - 1;
         let mut x = x.clone();
         for (i, layer) in self.layers.iter().enumerate() {
@@ -114,7 +117,9 @@ impl Module for Mlp {
             .max()
             .unwrap_or(1);
         let rows = (CHUNK_ELEMS / widest.max(1)).clamp(1, tokens.max(1));
-        if rows >= tokens {
+        // the fused two-layer kernel never holds the whole hidden layer
+        let fused = self.layers.len() == 2 && !self.sigmoid_output && mlp2_is_fused(x);
+        if rows >= tokens || fused {
             return self.run(x);
         }
         let flat = x.reshape((tokens, dim))?;

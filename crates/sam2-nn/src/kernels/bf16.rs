@@ -736,6 +736,102 @@ unsafe fn matmul_rows(
     }
 }
 
+/// Rows per task of [`mlp2`]: the task's hidden activations (`rows × hidden` bf16, up
+/// to 768 KB at a hidden width of 3,072) stay in L2 between the two products.
+const MLP_ROWS: usize = 128;
+
+/// Two linear layers with an activation between them, `out [m, n] = act(x · w1ᵀ + b1)
+/// · w2ᵀ + b2` for `x [m, k]`, `w1 [h, k]`, `w2 [n, h]`, in bf16 on `kernel`, fused:
+/// each task's hidden activations go from the first product's accumulators through
+/// the bias and activation straight into bf16 rows that the second product reads, so
+/// the `[m, h]` hidden layer is never written out in f32 (the values are those of the
+/// two products run apart: the hidden activations are rounded to bf16 as the second
+/// product's operand either way). Shapes checked by the caller, all ≥ 1.
+///
+/// # Safety
+/// The CPU must support `kernel` (as [`Bf16Kernel::detect`] guarantees).
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn mlp2(
+    kernel: Bf16Kernel,
+    x: &[f32],
+    (m, k): (usize, usize),
+    w1: &[f32],
+    first: Epilogue,
+    w2: &[f32],
+    second: Epilogue,
+    (h, n): (usize, usize),
+    out: &mut [f32],
+) {
+    assert!(x.len() >= m * k && w1.len() >= h * k && w2.len() >= n * h && out.len() >= m * n);
+    super::count_flops(2 * m * h * (k + n));
+    let (k_pad, h_pad, n_pad) = (
+        k.next_multiple_of(CHUNK),
+        h.next_multiple_of(BLOCK),
+        n.next_multiple_of(BLOCK),
+    );
+    let (p1, p2) = rayon::join(
+        || pack_vnni(w1, Strides::transposed(k), k, h, k_pad, h_pad),
+        || pack_vnni(w2, Strides::transposed(h), h, n, h_pad, n_pad),
+    );
+    let out_ptr = SendPtr(out.as_mut_ptr());
+    (0..m.div_ceil(MLP_ROWS))
+        .into_par_iter()
+        .for_each_init(MlpScratch::default, |s, t| {
+            let r0 = t * MLP_ROWS;
+            let rows = MLP_ROWS.min(m - r0);
+            let rows_pad = rows.next_multiple_of(BLOCK);
+            s.input.resize(rows_pad * k_pad, 0);
+            pack_rows(&x[r0 * k..(r0 + rows) * k], k, rows, k, k_pad, &mut s.input);
+            s.input[rows * k_pad..].fill(0);
+            s.hidden.resize(rows_pad * h_pad, 0);
+            let mut block = [0f32; BLOCK * BLOCK];
+            // SAFETY: the CPU supports the kernel (caller); the operands are padded to
+            // whole blocks; this task alone writes rows `r0..r0 + rows` of `out`.
+            unsafe {
+                let _guard = kernel.begin();
+                for rb in (0..rows_pad).step_by(BLOCK) {
+                    for cb in (0..h_pad).step_by(BLOCK) {
+                        kernel.block(
+                            block.as_mut_ptr(),
+                            BLOCK,
+                            false,
+                            s.input[rb * k_pad..].as_ptr(),
+                            k_pad,
+                            p1[cb / 16 * k_pad * 16..].as_ptr(),
+                            k_pad * 16,
+                            k_pad / CHUNK,
+                        );
+                        let cols = BLOCK.min(h - cb.min(h));
+                        for (i, acc) in block.chunks_exact_mut(BLOCK).enumerate() {
+                            first.apply(&mut acc[..cols], r0 + rb + i, cb);
+                            let dst = &mut s.hidden[(rb + i) * h_pad + cb..][..BLOCK];
+                            convert_row(&acc[..cols], dst);
+                        }
+                    }
+                }
+                drop(_guard);
+                matmul_rows(
+                    kernel,
+                    &s.hidden,
+                    &p2,
+                    h_pad,
+                    out_ptr.get().add(r0 * n),
+                    n,
+                    (r0, rows),
+                    (0, n),
+                    second,
+                );
+            }
+        });
+}
+
+/// Per-thread buffers of [`mlp2`].
+#[derive(Default)]
+struct MlpScratch {
+    input: Vec<u16>,
+    hidden: Vec<u16>,
+}
+
 /// One group's keys and values as VNNI panels: `keys` is `kᵀ` (`k` = channel, `n` =
 /// key), `values` is `v` (`k` = key, `n` = channel).
 struct PackedKeys {
@@ -987,7 +1083,7 @@ unsafe fn query_block(
 ///
 /// # Safety
 /// The CPU must have AVX-512 F and BF16.
-#[target_feature(enable = "avx512f,avx512bf16,fma")]
+#[target_feature(enable = "avx512f,avx512bf16")]
 unsafe fn online_softmax_row(
     scores: &[f32],
     scale: f32,

@@ -70,6 +70,15 @@ pub(crate) trait PlainNumber: Copy {}
 impl PlainNumber for f32 {}
 impl PlainNumber for u16 {}
 
+/// The native bf16 kernel of this CPU, if any (AMX, AVX512-BF16).
+#[cfg(target_arch = "x86_64")]
+pub(crate) fn bf16_kernel() -> Option<bf16::Bf16Kernel> {
+    bf16::Bf16Kernel::detect()
+}
+
+#[cfg(target_arch = "x86_64")]
+pub(crate) use bf16::mlp2 as mlp2_bf16;
+
 /// A raw pointer that may cross threads, for kernels whose tasks write disjoint
 /// (but interleaved) parts of one output.
 #[derive(Clone, Copy)]

@@ -168,33 +168,41 @@ mod tests {
         assert_eq!(exp_nonpositive(f32::NEG_INFINITY), 0.0);
     }
 
+    /// 16 lanes of [`exp_nonpositive_fma_x16`] (apart, so that the test loops stay
+    /// simple: LLVM 22's loop vectorizer crashed on one that inlined it at opt-level 2).
+    #[cfg(target_arch = "x86_64")]
+    #[inline(never)]
+    fn fma_exp(x: [f32; 16]) -> [f32; 16] {
+        use std::arch::x86_64::*;
+        let mut got = [0f32; 16];
+        // SAFETY: the callers checked AVX-512 F; 16 lanes in and out.
+        unsafe {
+            _mm512_storeu_ps(
+                got.as_mut_ptr(),
+                exp_nonpositive_fma_x16(_mm512_loadu_ps(x.as_ptr())),
+            )
+        };
+        got
+    }
+
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn fused_vector_exp_is_as_accurate() {
-        use std::arch::x86_64::*;
         if !std::is_x86_feature_detected!("avx512f") {
             return;
         }
         let mut worst = 0f64;
-        let xs: Vec<f32> = (0..200_000)
-            .map(|i| -(i as f32) * 60.0 / 200_000.0)
-            .collect();
-        for chunk in xs.chunks_exact(16) {
-            let mut got = [0f32; 16];
-            // SAFETY: AVX-512 F checked above; 16 lanes in and out.
-            unsafe {
-                _mm512_storeu_ps(
-                    got.as_mut_ptr(),
-                    exp_nonpositive_fma_x16(_mm512_loadu_ps(chunk.as_ptr())),
-                )
-            };
-            for (&x, g) in chunk.iter().zip(got) {
-                let want = (x as f64).exp();
-                worst = worst.max((g as f64 - want).abs() / want);
+        for i in 0..200_000 / 16 {
+            let x: [f32; 16] = std::array::from_fn(|j| -((16 * i + j) as f32) * 60.0 / 200_000.0);
+            let got = fma_exp(x);
+            for j in 0..16 {
+                let want = (x[j] as f64).exp();
+                worst = worst.max((got[j] as f64 - want).abs() / want);
             }
         }
         assert!(worst < 4e-7, "worst relative error {worst:e}");
-        let edge = [
+        let mut edge = [0f32; 16];
+        edge[..8].copy_from_slice(&[
             0.0,
             -60.0,
             -60.5,
@@ -203,28 +211,12 @@ mod tests {
             -0.0,
             -1e-20,
             -59.99,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-        ];
-        let mut got = [0f32; 16];
-        // SAFETY: as above.
-        unsafe {
-            _mm512_storeu_ps(
-                got.as_mut_ptr(),
-                exp_nonpositive_fma_x16(_mm512_loadu_ps(edge.as_ptr())),
-            )
-        };
+        ]);
+        let got = fma_exp(edge);
         assert_eq!(got[0], 1.0);
         assert!(got[1] > 0.0 && (got[1] as f64 / (-60f64).exp() - 1.0).abs() < 1e-6);
         assert_eq!(&got[2..5], &[0.0, 0.0, 0.0]);
-        assert_eq!(got[5], 1.0);
-        assert_eq!(got[6], 1.0);
+        assert_eq!((got[5], got[6]), (1.0, 1.0));
         assert!(got[7] > 0.0);
     }
 
