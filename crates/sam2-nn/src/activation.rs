@@ -232,27 +232,31 @@ pub fn add(a: &Tensor, b: &Tensor) -> Result<Tensor> {
 /// channels-last data seen channels-first.
 pub fn channels_last(x: &Tensor) -> Result<Tensor> {
     let (b, c, h, w) = x.dims4()?;
-    let view = x.permute((0, 2, 3, 1))?;
-    if view.is_contiguous() || !crate::kernels::uses_kernels(&[x]) {
-        return view.contiguous();
-    }
-    let x = x.contiguous()?;
-    let (storage, layout) = x.storage_and_layout();
-    let out = crate::kernels::transpose_batched(dense_f32(&storage, layout)?, (b, c, h * w));
-    Tensor::from_vec(out, (b, h, w, c), x.device())
+    transposed(x, (0, 2, 3, 1), (b, c, h * w), (b, h, w, c))
 }
 
 /// `[B, H, W, C] → [B, C, H, W]`, contiguous (the inverse of [`channels_last`]).
 pub fn channels_first(x: &Tensor) -> Result<Tensor> {
     let (b, h, w, c) = x.dims4()?;
-    let view = x.permute((0, 3, 1, 2))?;
+    transposed(x, (0, 3, 1, 2), (b, h * w, c), (b, c, h, w))
+}
+
+/// `x.permute(perm)` made contiguous, where that permutation is the transpose of
+/// `x` seen as `[B, rows, cols]` (giving `dims`).
+fn transposed(
+    x: &Tensor,
+    perm: (usize, usize, usize, usize),
+    matrices: (usize, usize, usize),
+    dims: (usize, usize, usize, usize),
+) -> Result<Tensor> {
+    let view = x.permute(perm)?;
     if view.is_contiguous() || !crate::kernels::uses_kernels(&[x]) {
         return view.contiguous();
     }
     let x = x.contiguous()?;
     let (storage, layout) = x.storage_and_layout();
-    let out = crate::kernels::transpose_batched(dense_f32(&storage, layout)?, (b, h * w, c));
-    Tensor::from_vec(out, (b, c, h, w), x.device())
+    let out = crate::kernels::transpose_batched(dense_f32(&storage, layout)?, matrices);
+    Tensor::from_vec(out, dims, x.device())
 }
 
 /// `sigmoid(x) · scale + bias` element-wise (SAM 2's mask for the memory encoder,

@@ -907,30 +907,21 @@ pub(crate) unsafe fn attention(
         nk_pad,
         dv_pad,
     };
-    let blocks = nq.div_ceil(QUERY_BLOCK);
     let out_ptr = SendPtr(out.as_mut_ptr());
-    (0..groups * blocks)
+    (0..groups * nq.div_ceil(QUERY_BLOCK))
         .into_par_iter()
         .for_each_init(AttentionScratch::default, |scratch, t| {
-            let (g, start) = (t / blocks, t % blocks * QUERY_BLOCK);
-            let rows = QUERY_BLOCK.min(nq - start);
-            let (q0, _, _, o0) = layout.starts(g);
-            let q_ld = layout.q.row_stride;
-            let rows_out = RowsOut {
-                // SAFETY: `check` bounds every output row inside `out`.
-                first: unsafe { out_ptr.get().add(o0 + start * layout.out.row_stride) },
-                ld: layout.out.row_stride,
-            };
-            // SAFETY: the CPU supports the kernel (caller); tasks write disjoint rows
-            // (or heads of rows) of `out`.
+            // SAFETY: the CPU supports the kernel (caller); the layout was checked
+            // above; tasks write disjoint rows (or heads of rows) of `out`.
             unsafe {
+                let task = layout.query_task(t, nq, QUERY_BLOCK, out_ptr);
                 query_block(
                     kernel,
-                    &q[q0 + start * q_ld..],
-                    q_ld,
-                    &packed[g],
-                    rows_out,
-                    rows,
+                    &q[task.q_start..],
+                    layout.q.row_stride,
+                    &packed[task.group],
+                    task.out,
+                    task.rows,
                     shape,
                     scale,
                     scratch,

@@ -289,29 +289,21 @@ fn attention_with(
         vec![group(0)]
     };
     // one task per (group, query block); the last block of a group may be short
-    let blocks = nq.div_ceil(Q_BLOCK);
     let out_ptr = super::SendPtr(out.as_mut_ptr());
-    (0..groups * blocks)
+    (0..groups * nq.div_ceil(Q_BLOCK))
         .into_par_iter()
         .for_each_init(Scratch::default, |scratch, t| {
-            let (g, start) = (t / blocks, t % blocks * Q_BLOCK);
-            let rows = Q_BLOCK.min(nq - start);
-            let (q0, _, _, o0) = layout.starts(g);
-            let q_ld = layout.q.row_stride;
-            let rows_out = RowsOut {
-                // SAFETY: `check` bounds every output row inside `out`.
-                first: unsafe { out_ptr.get().add(o0 + start * layout.out.row_stride) },
-                ld: layout.out.row_stride,
-            };
-            // SAFETY: tasks write disjoint rows (or disjoint heads of rows) of `out`.
+            // SAFETY: the layout was checked above; tasks write disjoint rows (or
+            // disjoint heads of rows) of `out`.
             unsafe {
+                let task = layout.query_task(t, nq, Q_BLOCK, out_ptr);
                 query_block(
                     tile,
-                    &q[q0 + start * q_ld..],
-                    q_ld,
-                    &packed[g],
-                    rows_out,
-                    rows,
+                    &q[task.q_start..],
+                    layout.q.row_stride,
+                    &packed[task.group],
+                    task.out,
+                    task.rows,
                     shape,
                     scale,
                     round,
@@ -326,6 +318,44 @@ fn attention_with(
 pub(crate) struct RowsOut {
     pub(crate) first: *mut f32,
     pub(crate) ld: usize,
+}
+
+/// One task of an attention: a block of queries of one group.
+pub(crate) struct QueryTask {
+    pub(crate) group: usize,
+    /// Where its first query starts in the queries' slice.
+    pub(crate) q_start: usize,
+    pub(crate) rows: usize,
+    pub(crate) out: RowsOut,
+}
+
+impl AttentionLayout {
+    /// Task `t` of the attention when every group's `queries` run in blocks of
+    /// `block` (the last one short), `out` the output's first element.
+    ///
+    /// # Safety
+    /// [`Self::check`] has passed for the output slice at `out`.
+    pub(crate) unsafe fn query_task(
+        &self,
+        t: usize,
+        queries: usize,
+        block: usize,
+        out: super::SendPtr,
+    ) -> QueryTask {
+        let blocks = queries.div_ceil(block);
+        let (g, start) = (t / blocks, t % blocks * block);
+        let (q0, _, _, o0) = self.starts(g);
+        QueryTask {
+            group: g,
+            q_start: q0 + start * self.q.row_stride,
+            rows: block.min(queries - start),
+            out: RowsOut {
+                // SAFETY: the output layout was checked against the slice (caller).
+                first: unsafe { out.get().add(o0 + start * self.out.row_stride) },
+                ld: self.out.row_stride,
+            },
+        }
+    }
 }
 
 impl RowsOut {
