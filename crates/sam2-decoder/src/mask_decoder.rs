@@ -246,27 +246,31 @@ impl MaskDecoder {
                 image_embeddings.dim(0)?
             )));
         }
-        let src = image_embeddings.broadcast_add(dense_prompt_embeddings)?;
+        let src = if image_embeddings.dims() == dense_prompt_embeddings.dims() {
+            sam2_nn::add(image_embeddings, dense_prompt_embeddings)?
+        } else {
+            image_embeddings.broadcast_add(dense_prompt_embeddings)?
+        };
         let pos_src = image_pe.broadcast_as(src.shape())?;
         let (_, ch, h, w) = src.dims4()?;
         let (hs, src) = self.transformer.forward(&src, &pos_src, &tokens)?;
         let iou_token_out = hs.narrow(1, s, 1)?.squeeze(1)?;
         let mask_tokens_out = hs.narrow(1, s + 1, num_mask_tokens)?;
 
-        let src = src.transpose(1, 2)?.reshape((b, ch, h, w))?;
+        let src = sam2_nn::channels_first(&src.reshape((b, h, w, ch))?)?;
         let upscaled = match high_res_features {
             None => {
-                let x = Activation::Gelu.apply(
-                    &self
-                        .upscale_ln
+                let x = Activation::Gelu.apply_owned(
+                    self.upscale_ln
                         .forward(&self.upscale_conv1.forward(&src)?)?,
                 )?;
-                Activation::Gelu.apply(&self.upscale_conv2.forward(&x)?)?
+                Activation::Gelu.apply_owned(self.upscale_conv2.forward(&x)?)?
             }
             Some((feat_s0, feat_s1)) => {
-                let x = (self.upscale_conv1.forward(&src)? + feat_s1)?;
-                let x = Activation::Gelu.apply(&self.upscale_ln.forward(&x)?)?;
-                Activation::Gelu.apply(&(self.upscale_conv2.forward(&x)? + feat_s0)?)?
+                let x = sam2_nn::add(&self.upscale_conv1.forward(&src)?, feat_s1)?;
+                let x = Activation::Gelu.apply_owned(self.upscale_ln.forward(&x)?)?;
+                Activation::Gelu
+                    .apply_owned(sam2_nn::add(&self.upscale_conv2.forward(&x)?, feat_s0)?)?
             }
         };
         let hyper_in = self

@@ -4,7 +4,7 @@
 use crate::error::Result;
 use candle_core::{Module, Tensor};
 use candle_nn::{LayerNorm, VarBuilder};
-use sam2_nn::{layer_norm, Attention, AttentionConfig, Mlp, MlpConfig};
+use sam2_nn::{add, channels_last, layer_norm, Attention, AttentionConfig, Mlp, MlpConfig};
 
 /// The constructor arguments of `TwoWayTransformer`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -101,7 +101,7 @@ impl TwoWayAttentionBlock {
         let queries = self.norm1.forward(&queries)?;
 
         let q = (&queries + query_pe)?;
-        let k = (keys + key_pe)?;
+        let k = add(keys, key_pe)?;
         let queries = (&queries + self.cross_attn_token_to_image.forward(&q, &k, keys)?)?;
         let queries = self.norm2.forward(&queries)?;
 
@@ -109,7 +109,10 @@ impl TwoWayAttentionBlock {
         let queries = self.norm3.forward(&queries)?;
 
         let q = (&queries + query_pe)?;
-        let keys = (keys + self.cross_attn_image_to_token.forward(&k, &q, &queries)?)?;
+        let keys = add(
+            keys,
+            &self.cross_attn_image_to_token.forward(&k, &q, &queries)?,
+        )?;
         let keys = self.norm4.forward(&keys)?;
         Ok((queries, keys))
     }
@@ -147,18 +150,20 @@ impl TwoWayTransformer {
         image_pe: &Tensor,
         point_embedding: &Tensor,
     ) -> Result<(Tensor, Tensor)> {
-        let image_embedding = image_embedding
-            .flatten_from(2)?
-            .transpose(1, 2)?
-            .contiguous()?;
-        let image_pe = image_pe.flatten_from(2)?.transpose(1, 2)?.contiguous()?;
+        // [B, C, H, W] -> [B, H·W, C]
+        let tokens = |t: &Tensor| -> Result<Tensor> {
+            let (b, c, h, w) = t.dims4()?;
+            Ok(channels_last(t)?.reshape((b, h * w, c))?)
+        };
+        let image_embedding = tokens(image_embedding)?;
+        let image_pe = tokens(image_pe)?;
         let mut queries = point_embedding.clone();
         let mut keys = image_embedding;
         for layer in &self.layers {
             (queries, keys) = layer.forward(&queries, &keys, point_embedding, &image_pe)?;
         }
         let q = (&queries + point_embedding)?;
-        let k = (&keys + &image_pe)?;
+        let k = add(&keys, &image_pe)?;
         let queries = (&queries + self.final_attn_token_to_image.forward(&q, &k, &keys)?)?;
         Ok((self.norm_final_attn.forward(&queries)?, keys))
     }
