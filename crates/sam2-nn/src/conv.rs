@@ -339,6 +339,8 @@ pub struct ConvTranspose2x2 {
     weight: Tensor,
     bias: Tensor,
     out_channels: usize,
+    /// On CPU: the weight transposed, `[out * 4, in]`, and the bias per row `(o, i, j)`.
+    host: Option<(Vec<f32>, Vec<f32>)>,
 }
 
 impl ConvTranspose2x2 {
@@ -346,19 +348,72 @@ impl ConvTranspose2x2 {
     pub fn new(in_channels: usize, out_channels: usize, vb: VarBuilder) -> Result<Self> {
         let weight = vb.get((in_channels, out_channels, 2, 2), "weight")?;
         let weight = weight.reshape((in_channels, out_channels * 4))?;
+        let bias = vb.get(out_channels, "bias")?;
+        let host = if weight.device().is_cpu() {
+            let wt = weight.to_dtype(DType::F32)?.t()?.contiguous()?;
+            let b = bias.to_dtype(DType::F32)?.to_vec1::<f32>()?;
+            Some((
+                wt.flatten_all()?.to_vec1::<f32>()?,
+                b.iter().flat_map(|&v| [v; 4]).collect(),
+            ))
+        } else {
+            None
+        };
         Ok(Self {
             weight,
-            bias: vb.get(out_channels, "bias")?,
+            bias,
             out_channels,
+            host,
         })
     }
 }
 
 impl Module for ConvTranspose2x2 {
     /// `[B, C_in, H, W] -> [B, C_out, 2H, 2W]`.
+    ///
+    /// On CPU (f32) per image one product `[O·4, C] · x [C, H·W]` read in place, the
+    /// bias in its epilogue, then the parallel 2×2 pixel shuffle; elsewhere candle's
+    /// ops on the channels-last pixels.
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let (b, c, h, w) = x.dims4()?;
         let o = self.out_channels;
+        if let Some((wt, row_bias)) = self
+            .host
+            .as_ref()
+            .filter(|_| crate::kernels::uses_kernels(&[x]))
+        {
+            if wt.len() != o * 4 * c {
+                candle_core::bail!(
+                    "conv transpose: input [{b}, {c}, {h}, {w}] for a weight of {} values",
+                    wt.len()
+                )
+            }
+            let x = x.contiguous()?;
+            let hw = h * w;
+            let mut y = crate::kernels::output_buffer(b * o * 4 * hw);
+            {
+                let (storage, layout) = x.storage_and_layout();
+                let data = dense_f32(&storage, layout)?;
+                let epilogue = Epilogue {
+                    bias: None,
+                    row_bias: Some(row_bias),
+                    act: AfterBias::Identity,
+                };
+                for (bi, y_b) in y.chunks_exact_mut(o * 4 * hw).enumerate() {
+                    matmul(
+                        wt,
+                        &data[bi * c * hw..(bi + 1) * c * hw],
+                        Strides::row_major(hw),
+                        y_b,
+                        (o * 4, c, hw),
+                        epilogue,
+                        crate::current_precision(),
+                    );
+                }
+            }
+            let out = crate::kernels::pixel_shuffle_2x2(&y, (b, o, h, w));
+            return Tensor::from_vec(out, (b, o, 2 * h, 2 * w), x.device());
+        }
         let x = x.permute((0, 2, 3, 1))?.reshape((b * h * w, c))?;
         let y = crate::matmul(&x, &self.weight)?; // [B*H*W, O*4]
         let y = y.reshape((b, h, w, o, 2, 2))?.permute((0, 3, 1, 4, 2, 5))?;

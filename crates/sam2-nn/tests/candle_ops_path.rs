@@ -133,7 +133,7 @@ fn convolutions_agree_on_both_paths() {
             });
         }
         let up = ConvTranspose2x2::new(16, 8, seeded_var_builder(5, &dev)).unwrap();
-        let x = input("up", &[1, 16, 9, 7]);
+        let x = input("up", &[2, 16, 9, 7]);
         both_paths("conv transpose 2x2", precision, tol, || {
             up.forward(&x).unwrap()
         });

@@ -35,7 +35,7 @@ pub use norm::layer_norm_channels_first;
 pub use pointwise::{erf, gelu};
 pub use pool::{max_pool_nhwc, max_pool_nhwc_strided};
 pub use softmax::{exp_nonpositive, softmax_last_dim_owned};
-pub use transpose::transpose_batched;
+pub use transpose::{pixel_shuffle_2x2, transpose_batched};
 pub use window::{window_partition_nhwc, window_unpartition_nhwc};
 
 use candle_core::{CpuStorage, Layout, Storage};

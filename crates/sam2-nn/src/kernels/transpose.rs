@@ -45,9 +45,56 @@ pub fn transpose_batched(x: &[f32], (b, rows, cols): (usize, usize, usize)) -> V
     out
 }
 
+/// `out [B, O, 2H, 2W]` from `y [B, O·4, H·W]` whose rows are `(o, i, j)`:
+/// `out[b, o, 2y + i, 2x + j] = y[b, 4o + 2i + j, y·W + x]` (the pixels of a 2×2,
+/// stride-2 transposed convolution computed as one product), on all threads.
+///
+/// # Panics
+/// If `y`'s length is not that of its shape.
+pub fn pixel_shuffle_2x2(y: &[f32], (b, o, h, w): (usize, usize, usize, usize)) -> Vec<f32> {
+    assert_eq!(y.len(), b * o * 4 * h * w, "pixel shuffle input length");
+    let mut out = crate::kernels::output_buffer(y.len());
+    if out.is_empty() {
+        return out;
+    }
+    // one task per output row: every value of it is written
+    out.par_chunks_mut(2 * w)
+        .enumerate()
+        .for_each(|(row, dst)| {
+            let (plane, r) = (row / (2 * h), row % (2 * h));
+            let (yy, i) = (r / 2, r % 2);
+            let src = |j: usize| &y[((plane * 4 + 2 * i + j) * h + yy) * w..][..w];
+            let (even, odd) = (src(0), src(1));
+            for (x, pair) in dst.chunks_exact_mut(2).enumerate() {
+                pair[0] = even[x];
+                pair[1] = odd[x];
+            }
+        });
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn pixel_shuffle_places_each_tap() {
+        let (b, o, h, w) = (2, 3, 4, 5);
+        let y: Vec<f32> = (0..b * o * 4 * h * w).map(|i| i as f32).collect();
+        let out = pixel_shuffle_2x2(&y, (b, o, h, w));
+        for bi in 0..b {
+            for oc in 0..o {
+                for yy in 0..2 * h {
+                    for xx in 0..2 * w {
+                        let want = y[((bi * o + oc) * 4 + 2 * (yy % 2) + xx % 2) * h * w
+                            + (yy / 2) * w
+                            + xx / 2];
+                        assert_eq!(out[((bi * o + oc) * 2 * h + yy) * 2 * w + xx], want);
+                    }
+                }
+            }
+        }
+    }
 
     #[test]
     fn transposes_each_image() {
