@@ -10,7 +10,7 @@ use crate::error::{config_err, shape_err, Result};
 use candle_core::{Module, Tensor};
 use candle_nn::{LayerNorm, Linear, VarBuilder};
 use sam2_nn::{
-    layer_norm, linear, linear_act, Activation, Conv2d, Conv2dConfig, DepthwiseConv2d, LayerNorm2d,
+    layer_norm, linear, Activation, Conv2d, Conv2dConfig, DepthwiseConv2d, LayerNorm2d,
     PositionEmbeddingSine,
 };
 
@@ -136,15 +136,11 @@ impl CxBlock {
     /// `[B, H, W, C] -> [B, H, W, C]` (channels last).
     pub fn forward_nhwc(&self, x: &Tensor) -> Result<Tensor> {
         let y = self.norm.forward(&self.dwconv.forward_nhwc(x)?)?;
-        let y = linear(
-            &self.pwconv2,
-            &linear_act(&self.pwconv1, &y, Activation::Gelu)?,
-        )?;
-        let y = match &self.gamma {
-            Some(g) => y.broadcast_mul(g)?,
-            None => y,
-        };
-        Ok((x + y)?)
+        let y = sam2_nn::mlp2(&self.pwconv1, Activation::Gelu, &self.pwconv2, &y)?;
+        Ok(match &self.gamma {
+            Some(g) => sam2_nn::add_scaled(x, &y, g)?,
+            None => sam2_nn::add(x, &y)?,
+        })
     }
 }
 

@@ -227,6 +227,35 @@ pub fn add(a: &Tensor, b: &Tensor) -> Result<Tensor> {
     Tensor::from_vec(out, a.dims(), a.device())
 }
 
+/// `x + y · gamma` for `x`, `y` of one shape and `gamma [C]` over their last
+/// dimension (a layer-scaled residual connection): on the kernels' path in one pass on
+/// all threads, with the values of candle's `broadcast_mul` then add; candle's ops
+/// otherwise.
+pub fn add_scaled(x: &Tensor, y: &Tensor, gamma: &Tensor) -> Result<Tensor> {
+    let c = x.dims().last().copied().unwrap_or(1);
+    if x.dims() != y.dims()
+        || gamma.dims() != [c]
+        || !crate::kernels::uses_kernels(&[x, y, gamma])
+        || !x.is_contiguous()
+        || !y.is_contiguous()
+    {
+        return x + y.broadcast_mul(gamma)?;
+    }
+    let g = gamma.to_vec1::<f32>()?;
+    let mut out = crate::kernels::output_buffer(x.elem_count());
+    {
+        let (sx, lx) = x.storage_and_layout();
+        let (sy, ly) = y.storage_and_layout();
+        crate::kernels::pointwise::add_scaled_into(
+            dense_f32(&sx, lx)?,
+            dense_f32(&sy, ly)?,
+            &g,
+            &mut out,
+        );
+    }
+    Tensor::from_vec(out, x.dims(), x.device())
+}
+
 /// `[B, C, H, W] → [B, H, W, C]`, contiguous: on the kernels' path a parallel tiled
 /// transpose (candle's strided copy runs on one thread); a view when `x` already is
 /// channels-last data seen channels-first.
@@ -405,6 +434,16 @@ mod tests {
                 });
             }
         }
+    }
+
+    #[test]
+    fn add_scaled_matches_candle() {
+        let dev = candle_core::Device::Cpu;
+        let x = Tensor::randn(0f32, 1.0, (1, 40, 33, 64), &dev).unwrap();
+        let y = Tensor::randn(0f32, 1.0, (1, 40, 33, 64), &dev).unwrap();
+        let g = Tensor::randn(0f32, 1e-3, 64, &dev).unwrap();
+        let want = (&x + y.broadcast_mul(&g).unwrap()).unwrap();
+        assert_eq!(max_abs_diff(&add_scaled(&x, &y, &g).unwrap(), &want), 0.0);
     }
 
     #[test]

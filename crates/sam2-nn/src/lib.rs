@@ -38,7 +38,8 @@ mod position_encoding;
 mod precision;
 
 pub use activation::{
-    add, channels_first, channels_last, linear, linear_act, mlp2, sigmoid_affine, Activation,
+    add, add_scaled, channels_first, channels_last, linear, linear_act, mlp2, sigmoid_affine,
+    Activation,
 };
 pub use attention::{attention, attention_heads, Attention, AttentionConfig};
 pub use conv::{Conv2d, Conv2dConfig, ConvTranspose2x2, DepthwiseConv2d};

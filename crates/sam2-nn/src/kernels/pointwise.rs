@@ -154,3 +154,31 @@ pub(crate) fn add_into(a: &[f32], b: &[f32], out: &mut [f32]) {
         .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
         .for_each(|(o, (x, y))| add_slices(x, y, o));
 }
+
+crate::multiversion! {
+    fn add_scaled_rows(x: &[f32], y: &[f32], gamma: &[f32], out: &mut [f32]) {
+        let c = gamma.len();
+        for ((o, x), y) in out.chunks_exact_mut(c).zip(x.chunks_exact(c)).zip(y.chunks_exact(c)) {
+            for (((o, &x), &y), &g) in o.iter_mut().zip(x).zip(y).zip(gamma) {
+                *o = x + y * g;
+            }
+        }
+    }
+}
+
+/// `out = x + y · gamma` with `gamma` per channel (the last dimension), on all
+/// threads (`out` is overwritten whole).
+///
+/// # Panics
+/// If the lengths differ or are not whole rows of `gamma`.
+pub(crate) fn add_scaled_into(x: &[f32], y: &[f32], gamma: &[f32], out: &mut [f32]) {
+    let c = gamma.len().max(1);
+    assert!(
+        x.len() == y.len() && x.len() == out.len() && x.len().is_multiple_of(c),
+        "add scaled: lengths"
+    );
+    let rows = (1usize << 14).div_ceil(c).max(1) * c;
+    out.par_chunks_mut(rows)
+        .zip(x.par_chunks(rows).zip(y.par_chunks(rows)))
+        .for_each(|(o, (x, y))| add_scaled_rows(x, y, gamma, o));
+}
