@@ -52,7 +52,7 @@ impl Module for LayerNorm2d {
                 let (bn, c, h, wd) = x.dims4()?;
                 let (storage, layout) = x.storage_and_layout();
                 let data = crate::kernels::dense_f32(&storage, layout)?;
-                let mut out = vec![0f32; data.len()];
+                let mut out = crate::kernels::output_buffer(data.len());
                 crate::kernels::layer_norm_channels_first(
                     data,
                     (bn, c, h * wd),
