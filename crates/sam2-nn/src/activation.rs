@@ -85,9 +85,9 @@ pub fn mlp2(fc1: &Linear, act: Activation, fc2: &Linear, x: &Tensor) -> Result<T
 }
 
 /// Whether [`mlp2`] runs fused on `x` here (then it needs no chunking of the tokens).
-pub(crate) fn mlp2_is_fused(x: &Tensor) -> bool {
+pub(crate) fn mlp2_is_fused(fc1: &Linear, fc2: &Linear, x: &Tensor) -> bool {
     cfg!(target_arch = "x86_64")
-        && crate::kernels::uses_kernels(&[x])
+        && crate::kernels::uses_kernels(&[x, fc1.weight(), fc2.weight()])
         && crate::current_precision() == crate::Precision::Bf16
         && crate::Precision::bf16_is_native()
 }
@@ -98,7 +98,7 @@ fn mlp2_fused(fc1: &Linear, act: Activation, fc2: &Linear, x: &Tensor) -> Result
         let Some(kernel) = crate::kernels::bf16_kernel() else {
             return Ok(None);
         };
-        if !mlp2_is_fused(x) || !crate::kernels::uses_kernels(&[fc1.weight(), fc2.weight()]) {
+        if !mlp2_is_fused(fc1, fc2, x) {
             return Ok(None);
         }
         let (w1, w2) = (fc1.weight().contiguous()?, fc2.weight().contiguous()?);

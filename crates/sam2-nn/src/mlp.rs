@@ -118,7 +118,10 @@ impl Module for Mlp {
             .unwrap_or(1);
         let rows = (CHUNK_ELEMS / widest.max(1)).clamp(1, tokens.max(1));
         // the fused two-layer kernel never holds the whole hidden layer
-        let fused = self.layers.len() == 2 && !self.sigmoid_output && mlp2_is_fused(x);
+        let fused = match (self.layers.as_slice(), self.sigmoid_output) {
+            ([fc1, fc2], false) => mlp2_is_fused(fc1, fc2, x),
+            _ => false,
+        };
         if rows >= tokens || fused {
             return self.run(x);
         }

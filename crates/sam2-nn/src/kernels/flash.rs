@@ -117,13 +117,8 @@ impl AttentionLayout {
 
     /// Panics unless every operand's slice holds its rows.
     pub(crate) fn check(&self, dims: AttentionDims, lens: [usize; 4]) {
-        let AttentionDims {
-            groups,
-            queries: nq,
-            keys: nk,
-            head_dim: d,
-            value_dim: dv,
-        } = dims;
+        let (groups, nq, nk) = (dims.groups, dims.queries, dims.keys);
+        let (d, dv) = (dims.head_dim, dims.value_dim);
         let h = self.heads.max(1);
         assert!(
             self.heads >= 1 && groups % h == 0,
