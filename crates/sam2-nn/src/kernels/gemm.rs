@@ -359,14 +359,16 @@ unsafe fn run_block(
                         }
                     }
                 }
-            }
-        }
-        if !epilogue.is_none() {
-            for r in r0..r0 + rows {
-                // SAFETY: row `r`'s columns `nb..nb_end` are this task's.
-                let row =
-                    unsafe { std::slice::from_raw_parts_mut(out.add(r * ldc + nb), nb_end - nb) };
-                epilogue.apply(row, r, nb);
+                // The last pass over `k` leaves these rows final while they are in L2.
+                if kb + kc == k && !epilogue.is_none() {
+                    for r in mb..mb_end {
+                        // SAFETY: row `r`'s columns `nb..nb_end` are this task's.
+                        let row = unsafe {
+                            std::slice::from_raw_parts_mut(out.add(r * ldc + nb), nb_end - nb)
+                        };
+                        epilogue.apply(row, r, nb);
+                    }
+                }
             }
         }
     }
