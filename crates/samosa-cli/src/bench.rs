@@ -24,20 +24,6 @@ pub struct Args {
     module_repeats: u64,
 }
 
-/// `VmHWM` and `VmRSS` of this process in MB (Linux; `None` elsewhere).
-fn memory_mb() -> Option<(f64, f64)> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let field = |name: &str| {
-        status
-            .lines()
-            .find(|l| l.starts_with(name))
-            .and_then(|l| l.split_whitespace().nth(1))
-            .and_then(|v| v.parse::<f64>().ok())
-            .map(|kb| kb / 1024.0)
-    };
-    Some((field("VmHWM:")?, field("VmRSS:")?))
-}
-
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -122,7 +108,7 @@ pub fn run(args: Args) -> Result<()> {
         tracker.bank().len(),
         tracker.bank().tensor_bytes() as f64 / 1e6
     );
-    if let Some((peak, now)) = memory_mb() {
+    if let Some((peak, now)) = sam2_nn::kernels::process_memory_mb() {
         println!("process memory: peak {peak:.0} MB, now {now:.0} MB");
     }
     Ok(())

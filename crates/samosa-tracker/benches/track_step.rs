@@ -4,7 +4,9 @@
 //! `tools/bench_reference_track.py`; run both in the same session.
 //!
 //! `cargo bench -p samosa-tracker --bench track_step` (`TRACK_BENCH_FRAMES`, default 20;
-//! `TRACK_BENCH_PRECISION`: `f32` (default), `bf16` or `auto`).
+//! `TRACK_BENCH_PRECISION`: `f32` (default), `bf16` or `auto`). Each frame's line ends
+//! with the process's resident memory; a long run (`TRACK_BENCH_FRAMES=100`) shows
+//! whether its peak stays flat once the bank is full.
 
 use candle_core::Device;
 use sam2::preprocess_frame;
@@ -74,6 +76,7 @@ fn main() {
         .unwrap();
     println!("frame 0 (prompted): {:.3} s", t.elapsed().as_secs_f64());
     let mut full_bank = Vec::new();
+    let mut peak_at_full_bank = f64::NAN;
     for i in 1..frames {
         let frame = load(i);
         let t = Instant::now();
@@ -83,10 +86,14 @@ fn main() {
             full_bank.push(s);
         }
         let p = r.times;
+        let (peak, now) = sam2_nn::kernels::process_memory_mb().unwrap_or((f64::NAN, f64::NAN));
+        if i == 16 {
+            peak_at_full_bank = peak;
+        }
         println!(
             "frame {i}: {s:.3} s (bank: {} frames, {:.1} MB of tensors; preprocess {:.3}, \
              image encoder {:.3}, memory attention + decoder {:.3}, policy {:.3}, memory \
-             encoder {:.3}, postprocess {:.3})",
+             encoder {:.3}, postprocess {:.3}; process memory {now:.0} MB, peak {peak:.0} MB)",
             tracker.bank().len(),
             tracker.bank().tensor_bytes() as f64 / 1e6,
             p.preprocess,
@@ -104,6 +111,13 @@ fn main() {
             full_bank[full_bank.len() / 2],
             full_bank.len()
         );
+        if let Some((peak, _)) = sam2_nn::kernels::process_memory_mb() {
+            println!(
+                "process memory peak (VmHWM): {peak_at_full_bank:.0} MB once the bank was full \
+                 (frame 16), {peak:.0} MB after frame {}",
+                frames - 1
+            );
+        }
     }
 
     // the modules on one more frame, with the bank as it is now

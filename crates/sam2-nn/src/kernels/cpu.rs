@@ -122,6 +122,22 @@ pub fn keep_freed_memory() {
     }
 }
 
+/// This process's resident memory in MB, `(peak, now)` (`VmHWM`, `VmRSS` of
+/// `/proc/self/status`; `None` where that file is not there or lacks them): what
+/// benchmarks report to show that [`keep_freed_memory`] keeps a long run flat.
+pub fn process_memory_mb() -> Option<(f64, f64)> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let field = |name: &str| {
+        status
+            .lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|v| v.parse::<f64>().ok())
+            .map(|kb| kb / 1024.0)
+    };
+    Some((field("VmHWM:")?, field("VmRSS:")?))
+}
+
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod amx {
     //! AMX needs the CPU bits (CPUID.7.0:EDX AMX-TILE 24, AMX-BF16 22), the OS

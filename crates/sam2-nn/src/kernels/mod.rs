@@ -23,7 +23,7 @@ mod softmax;
 mod transpose;
 mod window;
 
-pub use cpu::{cpu_level, detected_level, keep_freed_memory, CpuLevel};
+pub use cpu::{cpu_level, detected_level, keep_freed_memory, process_memory_mb, CpuLevel};
 pub use depthwise::{depthwise_nhwc, DepthwiseDims};
 pub use dispatch::{backend, candle_product, uses_kernels, with_backend, Backend};
 pub(crate) use flash::{attention_cpu, attention_heads_cpu};
