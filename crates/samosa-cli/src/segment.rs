@@ -110,7 +110,9 @@ pub fn run(args: Args) -> Result<()> {
     };
     let (checkpoint, variant) = crate::weights::resolve_checkpoint(&args.checkpoint, variant)?;
     let mut model = crate::load_image_model(&checkpoint, variant, &device)?;
-    model.set_precision(args.precision.resolve());
+    let precision = args.precision.resolve();
+    crate::tracker_args::note_emulated_bf16(precision, &device);
+    model.set_precision(precision);
     let opts = SegmentOptions {
         force_multimask: args.multimask,
         fill_hole_area: if args.no_fill_holes { 0 } else { 8 },

@@ -139,6 +139,33 @@ impl PrecisionArg {
     }
 }
 
+/// Tells the user (on stderr) when bf16 was asked for on a CPU that has no bf16
+/// products ([`emulated_bf16_note`]).
+pub fn note_emulated_bf16(precision: sam2::Precision, device: &candle_core::Device) {
+    if let Some(note) = emulated_bf16_note(
+        precision,
+        device.is_cpu(),
+        sam2::Precision::bf16_is_native(),
+    ) {
+        eprintln!("{note}");
+    }
+}
+
+/// The note for bf16 on a CPU without native bf16 products (no AMX, no AVX512-BF16):
+/// it is emulated there, so it gives bf16's numbers at f32's speed, and f32 would be
+/// as fast with the reference's numbers. `None` for f32, a GPU, or a native CPU.
+fn emulated_bf16_note(
+    precision: sam2::Precision,
+    on_cpu: bool,
+    native: bool,
+) -> Option<&'static str> {
+    (precision == sam2::Precision::Bf16 && on_cpu && !native).then_some(
+        "note: this CPU has no native bf16 products (AMX or AVX512-BF16): --precision bf16 \
+         is emulated here at f32 speed; --precision f32 (what auto picks here) is as fast \
+         and gives the reference's numbers",
+    )
+}
+
 /// `f32`, `bf16` or `auto`.
 pub fn parse_precision_arg(s: &str) -> std::result::Result<PrecisionArg, String> {
     if s.trim().eq_ignore_ascii_case("auto") {
@@ -176,9 +203,7 @@ impl TrackerArgs {
                 &sam2::Sam2Config::official(variant),
                 sam2_testkit::seeded_var_builder(seed, &device),
             )?;
-            if let Some(precision) = self.method_config()?.precision {
-                model.set_precision(precision);
-            }
+            self.apply_precision(&mut model, &device)?;
             return Ok(model);
         }
         let variant = match &self.variant {
@@ -196,10 +221,20 @@ impl TrackerArgs {
         let model = Sam2VideoModel::from_checkpoint(&checkpoint, variant, &device);
         bar.finish_and_clear();
         let mut model = model?;
+        self.apply_precision(&mut model, &device)?;
+        Ok(model)
+    }
+
+    fn apply_precision(
+        &self,
+        model: &mut Sam2VideoModel,
+        device: &candle_core::Device,
+    ) -> Result<()> {
         if let Some(precision) = self.method_config()?.precision {
+            note_emulated_bf16(precision, device);
             model.set_precision(precision);
         }
-        Ok(model)
+        Ok(())
     }
 
     /// A tracker for one video (`num_frames`: its length when known).
@@ -227,5 +262,20 @@ impl TrackerArgs {
         self.method_config()?
             .write_toml(path)
             .with_context(|| format!("writing {}", path.display()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sam2::Precision;
+
+    #[test]
+    fn bf16_is_flagged_only_where_it_is_emulated() {
+        let note = emulated_bf16_note(Precision::Bf16, true, false).expect("a note");
+        assert!(note.contains("emulated") && note.contains("--precision f32"));
+        assert_eq!(emulated_bf16_note(Precision::Bf16, true, true), None);
+        assert_eq!(emulated_bf16_note(Precision::Bf16, false, false), None);
+        assert_eq!(emulated_bf16_note(Precision::F32, true, false), None);
     }
 }
