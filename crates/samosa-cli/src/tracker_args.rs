@@ -161,7 +161,7 @@ fn emulated_bf16_note(
 ) -> Option<&'static str> {
     (precision == sam2::Precision::Bf16 && on_cpu && !native).then_some(
         "note: this CPU has no native bf16 products (AMX or AVX512-BF16): --precision bf16 \
-         is emulated here at f32 speed; --precision f32 (what auto picks here) is as fast \
+         is emulated here, at about f32 speed; --precision f32 (what auto picks here) is as fast \
          and gives the reference's numbers",
     )
 }
