@@ -36,6 +36,9 @@ fn cpu_seconds() -> f64 {
     ts.sec as f64 + ts.nsec as f64 * 1e-9
 }
 
+/// The first frame whose bank holds 7 memories and 16 object pointers.
+const FULL_BANK_FRAME: usize = 16;
+
 fn main() {
     let frames: usize = std::env::var("TRACK_BENCH_FRAMES")
         .ok()
@@ -82,12 +85,12 @@ fn main() {
         let t = Instant::now();
         let r = tracker.step(&frame).unwrap();
         let s = t.elapsed().as_secs_f64();
-        if i >= 16 {
+        if i >= FULL_BANK_FRAME {
             full_bank.push(s);
         }
         let p = r.times;
         let (peak, now) = sam2_nn::kernels::process_memory_mb().unwrap_or((f64::NAN, f64::NAN));
-        if i == 16 {
+        if i == FULL_BANK_FRAME {
             peak_at_full_bank = peak;
         }
         println!(
@@ -114,7 +117,7 @@ fn main() {
         if let Some((peak, _)) = sam2_nn::kernels::process_memory_mb() {
             println!(
                 "process memory peak (VmHWM): {peak_at_full_bank:.0} MB once the bank was full \
-                 (frame 16), {peak:.0} MB after frame {}",
+                 (frame {FULL_BANK_FRAME}), {peak:.0} MB after frame {}",
                 frames - 1
             );
         }
