@@ -79,6 +79,8 @@ fn main() -> candle_core::Result<()> {
         ("memory attn mlp fc1", 4096, 256, 2048),
         ("memory attn k_proj", 28672, 64, 256),
         ("square 2048", 2048, 2048, 2048),
+        ("memory enc fuser fc1", 4096, 256, 1024),
+        ("memory enc fuser fc2", 4096, 1024, 256),
     ];
     let only = std::env::var("KERNEL_BENCH_ONLY").unwrap_or_default();
     for (what, m, k, n) in shapes {

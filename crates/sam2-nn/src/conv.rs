@@ -202,23 +202,50 @@ impl Conv2d {
             .for_each(|(r, row)| {
                 let (ch, ky, kx) = (r / (k * k), (r / k) % k, r % k);
                 let plane = &img[ch * h * w..(ch + 1) * h * w];
+                // the output columns whose input column `xo·s + kx - p` is in the image
+                let lo = p.saturating_sub(kx).div_ceil(s).min(wo);
+                let hi = (w + p).saturating_sub(kx).div_ceil(s).clamp(lo, wo);
                 for (y, out) in row.chunks_exact_mut(wo).enumerate() {
                     let iy = (y * s + ky) as isize - p as isize;
                     if iy < 0 || iy >= h as isize {
                         out.fill(0.0);
                         continue;
                     }
-                    let src = &plane[iy as usize * w..(iy as usize + 1) * w];
-                    for (xo, v) in out.iter_mut().enumerate() {
-                        let ix = (xo * s + kx) as isize - p as isize;
-                        *v = if ix < 0 || ix >= w as isize {
-                            0.0
-                        } else {
-                            src[ix as usize]
-                        };
+                    out[..lo].fill(0.0);
+                    out[hi..].fill(0.0);
+                    if lo < hi {
+                        let row_start = iy as usize * w;
+                        let src = &plane[row_start + lo * s + kx - p..row_start + w];
+                        gather_every(s, src, &mut out[lo..hi]);
                     }
                 }
             });
+    }
+}
+
+/// `out[i] = src[i · s]` (`src` holds them all); the strides of SAM 2's convolutions
+/// (2 in the mask downsampler, 4 in Hiera's patch embedding) get loops the compiler
+/// unrolls.
+fn gather_every(s: usize, src: &[f32], out: &mut [f32]) {
+    #[inline(always)]
+    fn strided<const S: usize>(src: &[f32], out: &mut [f32]) {
+        let whole = (src.len() / S).min(out.len());
+        for (v, step) in out[..whole].iter_mut().zip(src.chunks_exact(S)) {
+            *v = step[0];
+        }
+        for (i, v) in out[whole..].iter_mut().enumerate() {
+            *v = src[S * (whole + i)];
+        }
+    }
+    match s {
+        1 => out.copy_from_slice(&src[..out.len()]),
+        2 => strided::<2>(src, out),
+        4 => strided::<4>(src, out),
+        _ => {
+            for (i, v) in out.iter_mut().enumerate() {
+                *v = src[i * s];
+            }
+        }
     }
 }
 
@@ -458,7 +485,8 @@ mod tests {
         assert!(err < 1e-5 * scale, "max abs err {err}");
     }
 
-    /// im2col products (3×3 stride 2, 7×7 stride 4, odd sizes) and 1×1 products read
+    /// im2col products (3×3 stride 2, 7×7 stride 4, 3×3 stride 1, 5×5 stride 3, odd
+    /// sizes, images smaller than the kernel's reach) and 1×1 products read
     /// in place (channels-first, and a channels-first view of channels-last data)
     /// against candle's convolution.
     #[test]
@@ -488,6 +516,40 @@ mod tests {
                 20,
             ),
             (Conv2dConfig::pointwise(6, 7), 5, 13),
+            (
+                Conv2dConfig {
+                    in_channels: 2,
+                    out_channels: 3,
+                    kernel: 3,
+                    stride: 1,
+                    padding: 1,
+                },
+                6,
+                7,
+            ),
+            (
+                Conv2dConfig {
+                    in_channels: 2,
+                    out_channels: 3,
+                    kernel: 5,
+                    stride: 3,
+                    padding: 2,
+                },
+                7,
+                4,
+            ),
+            // taps that reach only into the padding on some rows and columns
+            (
+                Conv2dConfig {
+                    in_channels: 1,
+                    out_channels: 2,
+                    kernel: 5,
+                    stride: 2,
+                    padding: 2,
+                },
+                3,
+                2,
+            ),
         ] {
             let vb = sam2_testkit::seeded_var_builder(5, &dev);
             let conv = Conv2d::new(&cfg, vb).unwrap();
