@@ -14,6 +14,8 @@ use super::gemm::KC;
 use super::microkernel::Tile;
 use super::round_slice;
 use super::softmax::exp_nonpositive;
+#[cfg(target_arch = "x86_64")]
+use super::softmax::exp_nonpositive_fma_x8;
 use crate::Precision;
 use candle_core::{bail, Result, Tensor};
 use rayon::prelude::*;
@@ -453,7 +455,8 @@ unsafe fn query_block(
             }
             let acc = &mut s.acc[p * dv * nr..(p + 1) * dv * nr];
             let lanes = p * nr..(p + 1) * nr;
-            online_softmax_panel(
+            online_softmax(
+                tile,
                 &mut sp[..kl * nr],
                 nr,
                 scale,
@@ -498,6 +501,90 @@ unsafe fn query_block(
         let acc = &s.acc[p * dv * nr..(p + 1) * dv * nr];
         for (c, x) in o.iter_mut().enumerate() {
             *x = acc[c * nr + lane] * inv;
+        }
+    }
+}
+
+/// [`online_softmax_panel`] with the exponential of `tile`'s instruction set: fused
+/// multiply-adds where the products have them (AVX2 and AVX-512 tiles).
+fn online_softmax(
+    tile: Tile,
+    scores: &mut [f32],
+    nr: usize,
+    scale: f32,
+    max: &mut [f32],
+    sum: &mut [f32],
+    acc: &mut [f32],
+) {
+    match tile {
+        // SAFETY: these tiles run only where the CPU has AVX2 and FMA.
+        #[cfg(target_arch = "x86_64")]
+        Tile::Avx2 | Tile::Avx512 => unsafe {
+            online_softmax_panel_fma(scores, nr, scale, max, sum, acc)
+        },
+        _ => online_softmax_panel(scores, nr, scale, max, sum, acc),
+    }
+}
+
+/// [`online_softmax_panel`] on AVX2 with [`exp_nonpositive_fma_x8`].
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA; `nr` must be a multiple of 8, `scores` whole rows
+/// of `nr`, `max` and `sum` `nr` long and `acc` whole rows of `nr`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn online_softmax_panel_fma(
+    scores: &mut [f32],
+    nr: usize,
+    scale: f32,
+    max: &mut [f32],
+    sum: &mut [f32],
+    acc: &mut [f32],
+) {
+    use std::arch::x86_64::*;
+    assert!(nr.is_multiple_of(8) && max.len() >= nr && sum.len() >= nr);
+    let minus_inf = _mm256_set1_ps(f32::NEG_INFINITY);
+    let scale_v = _mm256_set1_ps(scale);
+    // SAFETY (whole body): every access is to lanes `lane0..lane0 + 8 ≤ nr` of a row
+    // of `nr` (the chunks) or of `max` / `sum`.
+    unsafe {
+        for lane0 in (0..nr).step_by(8) {
+            let mut block = minus_inf;
+            for row in scores.chunks_exact(nr) {
+                block = _mm256_max_ps(block, _mm256_loadu_ps(row.as_ptr().add(lane0)));
+            }
+            let m_old = _mm256_loadu_ps(max.as_ptr().add(lane0));
+            let m_new = _mm256_max_ps(_mm256_mul_ps(block, scale_v), m_old);
+            _mm256_storeu_ps(max.as_mut_ptr().add(lane0), m_new);
+            // lanes whose maximum rose from a finite one rescale by e^{m_old − m_new}
+            let rose = _mm256_and_ps(
+                _mm256_cmp_ps::<_CMP_GT_OQ>(m_new, m_old),
+                _mm256_cmp_ps::<_CMP_NEQ_OQ>(m_old, minus_inf),
+            );
+            if _mm256_movemask_ps(rose) != 0 {
+                let corr = _mm256_blendv_ps(
+                    _mm256_set1_ps(1.0),
+                    exp_nonpositive_fma_x8(_mm256_sub_ps(m_old, m_new)),
+                    rose,
+                );
+                let s = sum.as_mut_ptr().add(lane0);
+                _mm256_storeu_ps(s, _mm256_mul_ps(_mm256_loadu_ps(s), corr));
+                for row in acc.chunks_exact_mut(nr) {
+                    let x = row.as_mut_ptr().add(lane0);
+                    _mm256_storeu_ps(x, _mm256_mul_ps(_mm256_loadu_ps(x), corr));
+                }
+            }
+            // two running sums, so that the additions do not wait on each other
+            let mut totals = [_mm256_setzero_ps(); 2];
+            for (i, row) in scores.chunks_exact_mut(nr).enumerate() {
+                let v = row.as_mut_ptr().add(lane0);
+                let e = exp_nonpositive_fma_x8(_mm256_fmsub_ps(_mm256_loadu_ps(v), scale_v, m_new));
+                _mm256_storeu_ps(v, e);
+                totals[i % 2] = _mm256_add_ps(totals[i % 2], e);
+            }
+            let s = sum.as_mut_ptr().add(lane0);
+            let total = _mm256_add_ps(totals[0], totals[1]);
+            _mm256_storeu_ps(s, _mm256_add_ps(_mm256_loadu_ps(s), total));
         }
     }
 }

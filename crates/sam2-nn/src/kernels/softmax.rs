@@ -76,6 +76,46 @@ pub(crate) unsafe fn exp_nonpositive_fma_x16(
     _mm512_maskz_mov_ps(keep, _mm512_scalef_ps(y, n))
 }
 
+/// `e^x` for `x ≤ 0` on 8 lanes with fused multiply-adds: the polynomial and the
+/// rounding trick of [`exp_nonpositive`] (the same accuracy, not the same last bits),
+/// flushed to 0 below −60 the same way; a NaN stays NaN. For the online softmax of
+/// the f32 attention on AVX2 and AVX-512 CPUs, where it takes about two thirds of the
+/// instructions of the unfused version.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+pub(crate) unsafe fn exp_nonpositive_fma_x8(
+    x: std::arch::x86_64::__m256,
+) -> std::arch::x86_64::__m256 {
+    use std::arch::x86_64::*;
+    const ROUND: f32 = 12_582_912.0; // as in `exp_nonpositive`
+    let c = _mm256_set1_ps;
+    // all ones unless x < −60 (a NaN is kept)
+    let keep = _mm256_cmp_ps::<_CMP_NLT_UQ>(x, c(-60.0));
+    let x = _mm256_max_ps(c(-60.0), x);
+    let t = _mm256_fmadd_ps(x, c(std::f32::consts::LOG2_E), c(ROUND));
+    let n = _mm256_sub_ps(t, c(ROUND));
+    let ni = _mm256_sub_epi32(_mm256_castps_si256(t), _mm256_castps_si256(c(ROUND)));
+    let r = _mm256_fnmadd_ps(n, c(0.693_359_4), x);
+    let r = _mm256_fnmadd_ps(n, c(-2.121_944_4e-4), r);
+    let mut p = c(1.987_569_1e-4);
+    for k in [
+        1.398_199_9e-3,
+        8.333_452e-3,
+        4.166_579_6e-2,
+        0.166_666_65,
+        0.5,
+    ] {
+        p = _mm256_fmadd_ps(p, r, c(k));
+    }
+    let y = _mm256_fmadd_ps(p, _mm256_mul_ps(r, r), _mm256_add_ps(r, c(1.0)));
+    let two_n = _mm256_slli_epi32::<23>(_mm256_add_epi32(ni, _mm256_set1_epi32(127)));
+    _mm256_and_ps(_mm256_mul_ps(y, _mm256_castsi256_ps(two_n)), keep)
+}
+
 #[inline(always)]
 fn softmax_row(row: &mut [f32]) {
     let mut acc = [f32::NEG_INFINITY; LANES];
@@ -218,6 +258,57 @@ mod tests {
         assert_eq!(&got[2..5], &[0.0, 0.0, 0.0]);
         assert_eq!((got[5], got[6]), (1.0, 1.0));
         assert!(got[7] > 0.0);
+    }
+
+    /// 8 lanes of [`exp_nonpositive_fma_x8`] (apart, as [`fma_exp`]).
+    #[cfg(target_arch = "x86_64")]
+    #[inline(never)]
+    fn fma_exp_x8(x: [f32; 8]) -> [f32; 8] {
+        use std::arch::x86_64::*;
+        let mut got = [0f32; 8];
+        // SAFETY: the callers checked AVX2 and FMA; 8 lanes in and out.
+        unsafe {
+            _mm256_storeu_ps(
+                got.as_mut_ptr(),
+                exp_nonpositive_fma_x8(_mm256_loadu_ps(x.as_ptr())),
+            )
+        };
+        got
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn fused_avx2_exp_is_as_accurate() {
+        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
+            return;
+        }
+        let mut worst = 0f64;
+        for i in 0..200_000 / 8 {
+            let x: [f32; 8] = std::array::from_fn(|j| -((8 * i + j) as f32) * 60.0 / 200_000.0);
+            let got = fma_exp_x8(x);
+            for j in 0..8 {
+                let want = (x[j] as f64).exp();
+                worst = worst.max((got[j] as f64 - want).abs() / want);
+            }
+        }
+        assert!(worst < 4e-7, "worst relative error {worst:e}");
+        let got = fma_exp_x8([
+            0.0,
+            -60.0,
+            -60.5,
+            -1e30,
+            f32::NEG_INFINITY,
+            -0.0,
+            -1e-20,
+            f32::NAN,
+        ]);
+        assert_eq!(got[0], 1.0);
+        assert!(got[1] > 0.0 && (got[1] as f64 / (-60f64).exp() - 1.0).abs() < 1e-6);
+        assert_eq!(&got[2..5], &[0.0, 0.0, 0.0]);
+        assert_eq!((got[5], got[6]), (1.0, 1.0));
+        assert!(got[7].is_nan());
+        // a score a rounding step above the running maximum (a fused `s·scale − m`)
+        assert!((fma_exp_x8([1e-7; 8])[0] - 1.0).abs() < 1e-6);
     }
 
     #[test]
