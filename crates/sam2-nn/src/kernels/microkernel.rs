@@ -331,6 +331,44 @@ unsafe fn portable(
 mod tests {
     use super::*;
 
+    /// Every family packs every tile shape (full, partial, empty; steps not a multiple
+    /// of 8; an offset into the rows) as the definition says.
+    #[test]
+    fn tiles_pack_as_defined() {
+        let (lda, m) = (45, 13);
+        let a: Vec<f32> = (0..m * lda).map(|i| i as f32 * 0.5 - 7.0).collect();
+        for tile in Tile::supported() {
+            let mr = tile.mr();
+            for (rows, k0, kc) in [
+                (mr, 0, 40),
+                (mr, 3, 29),
+                (mr, 0, 7),
+                (mr, 44, 1),
+                (mr - 1, 5, 17),
+                (1, 0, 9),
+                (0, 2, 4),
+                (mr, 0, 0),
+            ] {
+                let mut dst = vec![f32::NAN; kc * mr + 3];
+                tile.pack_tile(&a, lda, rows, k0, kc, &mut dst, false);
+                for k in 0..kc {
+                    for r in 0..mr {
+                        let want = if r < rows { a[r * lda + k0 + k] } else { 0.0 };
+                        assert_eq!(
+                            dst[k * mr + r],
+                            want,
+                            "{tile:?} {rows}x[{k0}..+{kc}] at k {k} row {r}"
+                        );
+                    }
+                }
+                assert!(
+                    dst[kc * mr..].iter().all(|v| v.is_nan()),
+                    "{tile:?} wrote past the tile"
+                );
+            }
+        }
+    }
+
     /// Single-thread throughput of a full tile on L1-resident data:
     /// `cargo test --release -p sam2-nn microkernel_rate -- --ignored --nocapture`.
     #[test]
