@@ -124,6 +124,9 @@ fn main() -> candle_core::Result<()> {
     // attention: (what, groups, Nq, Nk, d, dv)
     let attn = [
         ("trunk s1 window", 1024, 64, 64, 96, 96),
+        ("trunk s2 window", 2048, 16, 16, 96, 96),
+        ("trunk s3 window", 100, 196, 196, 96, 96),
+        ("trunk s4 window", 200, 49, 49, 96, 96),
         ("trunk s3 global", 4, 4096, 4096, 96, 96),
         ("memory self", 1, 4096, 4096, 256, 256),
         ("memory cross (full bank)", 1, 4096, 28736, 256, 64),
