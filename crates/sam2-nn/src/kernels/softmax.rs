@@ -8,6 +8,22 @@ use rayon::prelude::*;
 
 const LANES: usize = 16;
 
+/// The exponentials' shared parts (Cephes `expf`): `ln 2` in two pieces for the range
+/// reduction, the polynomial's coefficients (highest degree first), the constant whose
+/// addition rounds to an integer (1.5 · 2^23) and the flush-to-zero threshold.
+const LN2_HI: f32 = 0.693_359_4;
+const LN2_LO: f32 = -2.121_944_4e-4;
+const EXP_POLY: [f32; 6] = [
+    1.987_569_1e-4,
+    1.398_199_9e-3,
+    8.333_452e-3,
+    4.166_579_6e-2,
+    0.166_666_65,
+    0.5,
+];
+const ROUND: f32 = 12_582_912.0;
+const FLUSH: f32 = -60.0;
+
 /// `e^x` for `x ≤ 0` (Cephes `expf` polynomial, under 4e-7 relative error), flushed to
 /// exactly 0 below −60 (`e^−60` ≈ 9e-27 is invisible next to a softmax row's maximum
 /// `e^0 = 1`): weights that tiny would make a following matmul produce subnormal
@@ -16,21 +32,17 @@ const LANES: usize = 16;
 #[inline(always)]
 pub fn exp_nonpositive(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
-    const ROUND: f32 = 12_582_912.0; // 1.5 · 2^23: adding it rounds to an integer
-    const FLUSH: f32 = -60.0;
     let tiny = x < FLUSH;
     let x = if tiny { FLUSH } else { x };
     let t = x * LOG2E + ROUND;
     let n = t - ROUND;
     // the integer n sits in the low mantissa bits of t
     let ni = (t.to_bits() as i32).wrapping_sub(ROUND.to_bits() as i32);
-    let r = x - n * 0.693_359_4 - n * -2.121_944_4e-4;
-    let mut p = 1.987_569_1e-4f32;
-    p = p * r + 1.398_199_9e-3;
-    p = p * r + 8.333_452e-3;
-    p = p * r + 4.166_579_6e-2;
-    p = p * r + 0.166_666_65;
-    p = p * r + 0.5;
+    let r = x - n * LN2_HI - n * LN2_LO;
+    let mut p = EXP_POLY[0];
+    for c in &EXP_POLY[1..] {
+        p = p * r + c;
+    }
     let y = p * r * r + r + 1.0;
     let e = y * f32::from_bits((ni.wrapping_add(127) as u32) << 23);
     if tiny {
@@ -55,21 +67,15 @@ pub(crate) unsafe fn exp_nonpositive_fma_x16(
 ) -> std::arch::x86_64::__m512 {
     use std::arch::x86_64::*;
     let c = _mm512_set1_ps;
-    let keep = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(x, c(-60.0));
-    let x = _mm512_max_ps(x, c(-60.0));
+    let keep = _mm512_cmp_ps_mask::<_CMP_GE_OQ>(x, c(FLUSH));
+    let x = _mm512_max_ps(x, c(FLUSH));
     let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(
         _mm512_mul_ps(x, c(std::f32::consts::LOG2_E)),
     );
-    let r = _mm512_fnmadd_ps(n, c(0.693_359_4), x);
-    let r = _mm512_fnmadd_ps(n, c(-2.121_944_4e-4), r);
-    let mut p = c(1.987_569_1e-4);
-    for k in [
-        1.398_199_9e-3,
-        8.333_452e-3,
-        4.166_579_6e-2,
-        0.166_666_65,
-        0.5,
-    ] {
+    let r = _mm512_fnmadd_ps(n, c(LN2_HI), x);
+    let r = _mm512_fnmadd_ps(n, c(LN2_LO), r);
+    let mut p = c(EXP_POLY[0]);
+    for &k in &EXP_POLY[1..] {
         p = _mm512_fmadd_ps(p, r, c(k));
     }
     let y = _mm512_fmadd_ps(p, _mm512_mul_ps(r, r), _mm512_add_ps(r, c(1.0)));
@@ -91,24 +97,17 @@ pub(crate) unsafe fn exp_nonpositive_fma_x8(
     x: std::arch::x86_64::__m256,
 ) -> std::arch::x86_64::__m256 {
     use std::arch::x86_64::*;
-    const ROUND: f32 = 12_582_912.0; // as in `exp_nonpositive`
     let c = _mm256_set1_ps;
     // all ones unless x < −60 (a NaN is kept)
-    let keep = _mm256_cmp_ps::<_CMP_NLT_UQ>(x, c(-60.0));
-    let x = _mm256_max_ps(c(-60.0), x);
+    let keep = _mm256_cmp_ps::<_CMP_NLT_UQ>(x, c(FLUSH));
+    let x = _mm256_max_ps(c(FLUSH), x);
     let t = _mm256_fmadd_ps(x, c(std::f32::consts::LOG2_E), c(ROUND));
     let n = _mm256_sub_ps(t, c(ROUND));
     let ni = _mm256_sub_epi32(_mm256_castps_si256(t), _mm256_castps_si256(c(ROUND)));
-    let r = _mm256_fnmadd_ps(n, c(0.693_359_4), x);
-    let r = _mm256_fnmadd_ps(n, c(-2.121_944_4e-4), r);
-    let mut p = c(1.987_569_1e-4);
-    for k in [
-        1.398_199_9e-3,
-        8.333_452e-3,
-        4.166_579_6e-2,
-        0.166_666_65,
-        0.5,
-    ] {
+    let r = _mm256_fnmadd_ps(n, c(LN2_HI), x);
+    let r = _mm256_fnmadd_ps(n, c(LN2_LO), r);
+    let mut p = c(EXP_POLY[0]);
+    for &k in &EXP_POLY[1..] {
         p = _mm256_fmadd_ps(p, r, c(k));
     }
     let y = _mm256_fmadd_ps(p, _mm256_mul_ps(r, r), _mm256_add_ps(r, c(1.0)));
@@ -225,39 +224,36 @@ mod tests {
         got
     }
 
+    /// A vector exponential of `N` lanes against f64 on the softmax's range (the bound
+    /// of [`exp_nonpositive`]) and on the edges every version shares: `e^0 = 1` (also
+    /// for −0 and −1e-20), `e^−60` kept, 0 below −60 and at −∞.
     #[cfg(target_arch = "x86_64")]
-    #[test]
-    fn fused_vector_exp_is_as_accurate() {
-        if !std::is_x86_feature_detected!("avx512f") {
-            return;
-        }
+    fn check_vector_exp<const N: usize>(exp: impl Fn([f32; N]) -> [f32; N]) {
         let mut worst = 0f64;
-        for i in 0..200_000 / 16 {
-            let x: [f32; 16] = std::array::from_fn(|j| -((16 * i + j) as f32) * 60.0 / 200_000.0);
-            let got = fma_exp(x);
-            for j in 0..16 {
+        for i in 0..200_000 / N {
+            let x: [f32; N] = std::array::from_fn(|j| -((N * i + j) as f32) * 60.0 / 200_000.0);
+            let got = exp(x);
+            for j in 0..N {
                 let want = (x[j] as f64).exp();
                 worst = worst.max((got[j] as f64 - want).abs() / want);
             }
         }
         assert!(worst < 4e-7, "worst relative error {worst:e}");
-        let mut edge = [0f32; 16];
-        edge[..8].copy_from_slice(&[
-            0.0,
-            -60.0,
-            -60.5,
-            -1e30,
-            f32::NEG_INFINITY,
-            -0.0,
-            -1e-20,
-            -59.99,
-        ]);
-        let got = fma_exp(edge);
+        let mut edge = [0f32; N];
+        edge[..7].copy_from_slice(&[0.0, -60.0, -60.5, -1e30, f32::NEG_INFINITY, -0.0, -1e-20]);
+        let got = exp(edge);
         assert_eq!(got[0], 1.0);
         assert!(got[1] > 0.0 && (got[1] as f64 / (-60f64).exp() - 1.0).abs() < 1e-6);
         assert_eq!(&got[2..5], &[0.0, 0.0, 0.0]);
         assert_eq!((got[5], got[6]), (1.0, 1.0));
-        assert!(got[7] > 0.0);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn fused_vector_exp_is_as_accurate() {
+        if std::is_x86_feature_detected!("avx512f") {
+            check_vector_exp(fma_exp);
+        }
     }
 
     /// 8 lanes of [`exp_nonpositive_fma_x8`] (apart, as [`fma_exp`]).
@@ -282,31 +278,8 @@ mod tests {
         if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
             return;
         }
-        let mut worst = 0f64;
-        for i in 0..200_000 / 8 {
-            let x: [f32; 8] = std::array::from_fn(|j| -((8 * i + j) as f32) * 60.0 / 200_000.0);
-            let got = fma_exp_x8(x);
-            for j in 0..8 {
-                let want = (x[j] as f64).exp();
-                worst = worst.max((got[j] as f64 - want).abs() / want);
-            }
-        }
-        assert!(worst < 4e-7, "worst relative error {worst:e}");
-        let got = fma_exp_x8([
-            0.0,
-            -60.0,
-            -60.5,
-            -1e30,
-            f32::NEG_INFINITY,
-            -0.0,
-            -1e-20,
-            f32::NAN,
-        ]);
-        assert_eq!(got[0], 1.0);
-        assert!(got[1] > 0.0 && (got[1] as f64 / (-60f64).exp() - 1.0).abs() < 1e-6);
-        assert_eq!(&got[2..5], &[0.0, 0.0, 0.0]);
-        assert_eq!((got[5], got[6]), (1.0, 1.0));
-        assert!(got[7].is_nan());
+        check_vector_exp(fma_exp_x8);
+        assert!(fma_exp_x8([f32::NAN; 8])[0].is_nan());
         // a score a rounding step above the running maximum (a fused `s·scale − m`)
         assert!((fma_exp_x8([1e-7; 8])[0] - 1.0).abs() < 1e-6);
     }
