@@ -149,6 +149,45 @@ fn main() -> candle_core::Result<()> {
             flops / s / 1e9
         );
     }
-    let _ = DType::F32;
+    // convolutions: (what, in, out, kernel, stride, padding, input side)
+    let convs = [
+        ("trunk patch embed", 3, 96, 7, 4, 3, 1024),
+        ("memory enc downsampler 1", 1, 4, 3, 2, 1, 1024),
+        ("memory enc downsampler 2", 4, 16, 3, 2, 1, 512),
+        ("memory enc downsampler 3", 16, 64, 3, 2, 1, 256),
+        ("memory enc downsampler 4", 64, 256, 3, 2, 1, 128),
+    ];
+    for (what, cin, cout, k, stride, padding, side) in convs {
+        if !what.contains(&only) {
+            continue;
+        }
+        let cfg = sam2_nn::Conv2dConfig {
+            in_channels: cin,
+            out_channels: cout,
+            kernel: k,
+            stride,
+            padding,
+        };
+        let weights = std::collections::HashMap::from([
+            (
+                "weight".to_string(),
+                Tensor::randn(0f32, 1.0, (cout, cin, k, k), &dev)?,
+            ),
+            ("bias".to_string(), Tensor::randn(0f32, 1.0, cout, &dev)?),
+        ]);
+        let vb = candle_nn::VarBuilder::from_tensors(weights, DType::F32, &dev);
+        let conv = sam2_nn::Conv2d::new(&cfg, vb).map_err(candle_core::Error::wrap)?;
+        let x = Tensor::randn(0f32, 1.0, (1, cin, side, side), &dev)?;
+        let s = time(iters, || {
+            sam2_nn::with_precision(precision, || conv.forward(&x)).unwrap();
+        });
+        let out = (side + 2 * padding - k) / stride + 1;
+        let gflop = 2.0 * (cout * cin * k * k * out * out) as f64 / 1e9;
+        println!(
+            "{what:>24}: {cin}->{cout} {k}x{k}/{stride} on {side}² {:8.2} ms {:6.1} GFLOP/s",
+            s * 1e3,
+            gflop / s
+        );
+    }
     Ok(())
 }

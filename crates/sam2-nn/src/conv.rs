@@ -5,10 +5,11 @@
 
 use crate::error::{config_err, shape_err, Result};
 use crate::kernels::pointwise::AfterBias;
-use crate::kernels::{dense_f32, depthwise_nhwc, matmul, DepthwiseDims, Epilogue, Strides};
+use crate::kernels::{
+    dense_f32, depthwise_nhwc, matmul, matmul_column_blocks, DepthwiseDims, Epilogue, Strides,
+};
 use candle_core::{DType, Module, Tensor};
 use candle_nn::VarBuilder;
-use rayon::prelude::*;
 
 /// The constructor arguments of `nn.Conv2d` (square kernel, no groups or dilation).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -160,18 +161,11 @@ impl Conv2d {
             let x = x.contiguous()?;
             let (storage, layout) = x.storage_and_layout();
             let data = dense_f32(&storage, layout)?;
-            let mut cols = crate::kernels::output_buffer(kk * pixels);
             for (bi, o_b) in out.chunks_exact_mut(o * pixels).enumerate() {
-                self.im2col(
-                    &data[bi * c * h * w..(bi + 1) * c * h * w],
-                    (c, h, w),
-                    (ho, wo),
-                    &mut cols,
-                );
-                matmul(
+                let img = &data[bi * c * h * w..(bi + 1) * c * h * w];
+                matmul_column_blocks(
                     wm,
-                    &cols,
-                    Strides::row_major(pixels),
+                    |q0, r, row| self.im2col_row(img, (h, w), wo, (r, q0), row),
                     o_b,
                     (o, kk, pixels),
                     epilogue,
@@ -182,14 +176,16 @@ impl Conv2d {
         Ok(Tensor::from_vec(out, (b, o, ho, wo), x.device())?)
     }
 
-    /// `cols [(c, ky, kx), (y, x)]` of one channels-first image, zero where the kernel
-    /// reaches into the padding.
-    fn im2col(
+    /// Row `r = (c, ky, kx)` of the im2col matrix `[(c, ky, kx), (y, x)]` of one
+    /// channels-first image, at the output pixels `q0..q0 + row.len()`: zero where
+    /// the kernel reaches into the padding.
+    fn im2col_row(
         &self,
         img: &[f32],
-        (_, h, w): (usize, usize, usize),
-        (ho, wo): (usize, usize),
-        cols: &mut [f32],
+        (h, w): (usize, usize),
+        wo: usize,
+        (r, q0): (usize, usize),
+        row: &mut [f32],
     ) {
         let Conv2dConfig {
             kernel: k,
@@ -197,29 +193,34 @@ impl Conv2d {
             padding: p,
             ..
         } = self.cfg;
-        cols.par_chunks_mut(ho * wo)
-            .enumerate()
-            .for_each(|(r, row)| {
-                let (ch, ky, kx) = (r / (k * k), (r / k) % k, r % k);
-                let plane = &img[ch * h * w..(ch + 1) * h * w];
-                // the output columns whose input column `xo·s + kx - p` is in the image
-                let lo = p.saturating_sub(kx).div_ceil(s).min(wo);
-                let hi = (w + p).saturating_sub(kx).div_ceil(s).clamp(lo, wo);
-                for (y, out) in row.chunks_exact_mut(wo).enumerate() {
-                    let iy = (y * s + ky) as isize - p as isize;
-                    if iy < 0 || iy >= h as isize {
-                        out.fill(0.0);
-                        continue;
-                    }
-                    out[..lo].fill(0.0);
-                    out[hi..].fill(0.0);
-                    if lo < hi {
-                        let row_start = iy as usize * w;
-                        let src = &plane[row_start + lo * s + kx - p..row_start + w];
-                        gather_every(s, src, &mut out[lo..hi]);
-                    }
+        let (ch, ky, kx) = (r / (k * k), (r / k) % k, r % k);
+        let plane = &img[ch * h * w..(ch + 1) * h * w];
+        // the output columns whose input column `xo·s + kx - p` is in the image
+        let lo = p.saturating_sub(kx).div_ceil(s).min(wo);
+        let hi = (w + p).saturating_sub(kx).div_ceil(s).clamp(lo, wo);
+        let mut q = q0;
+        let mut rest = row;
+        while !rest.is_empty() {
+            // the next output pixels of one output row: columns `x0..x0 + run` of `y`
+            let (y, x0) = (q / wo, q % wo);
+            let run = (wo - x0).min(rest.len());
+            let (out, tail) = rest.split_at_mut(run);
+            let iy = (y * s + ky) as isize - p as isize;
+            if iy < 0 || iy >= h as isize {
+                out.fill(0.0);
+            } else {
+                let (a, b) = (lo.clamp(x0, x0 + run), hi.clamp(x0, x0 + run));
+                out[..a - x0].fill(0.0);
+                out[b - x0..].fill(0.0);
+                if a < b {
+                    let row_start = iy as usize * w;
+                    let src = &plane[row_start + a * s + kx - p..row_start + w];
+                    gather_every(s, src, &mut out[a - x0..b - x0]);
                 }
-            });
+            }
+            q += run;
+            rest = tail;
+        }
     }
 }
 
@@ -549,6 +550,19 @@ mod tests {
                 },
                 3,
                 2,
+            ),
+            // several blocks of output pixels, on all threads, with block edges
+            // inside output rows (45 × 45 outputs, 768 per block)
+            (
+                Conv2dConfig {
+                    in_channels: 4,
+                    out_channels: 16,
+                    kernel: 3,
+                    stride: 2,
+                    padding: 1,
+                },
+                90,
+                89,
             ),
         ] {
             let vb = sam2_testkit::seeded_var_builder(5, &dev);

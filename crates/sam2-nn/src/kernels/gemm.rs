@@ -93,8 +93,11 @@ const MC: usize = 96;
 pub(crate) struct PackedB {
     data: Vec<f32>,
     k: usize,
+    /// Columns of the whole `b` (not only of the panels held).
     n: usize,
     nr: usize,
+    /// The panel `data` starts with (a block of columns of a larger `b`).
+    first_panel: usize,
 }
 
 impl PackedB {
@@ -135,13 +138,19 @@ impl PackedB {
         } else {
             data.chunks_mut(k * nr).enumerate().for_each(pack_panel);
         }
-        Self { data, k, n, nr }
+        Self {
+            data,
+            k,
+            n,
+            nr,
+            first_panel: 0,
+        }
     }
 
     /// Panel `p`'s rows `k0..`, as the microkernel reads them.
     pub(crate) fn panel(&self, p: usize, k0: usize) -> *const f32 {
         debug_assert!(p * self.nr < self.n && k0 < self.k.max(1));
-        self.data[(p * self.k + k0) * self.nr..].as_ptr()
+        self.data[((p - self.first_panel) * self.k + k0) * self.nr..].as_ptr()
     }
 }
 
@@ -200,6 +209,112 @@ pub(crate) fn matmul(
         epilogue,
         precision,
     )
+}
+
+/// Floats of `b` one task of [`matmul_column_blocks`] packs at a time: 256 KB,
+/// within L2.
+const COLUMN_BLOCK_FLOATS: usize = 1 << 16;
+
+/// [`matmul`] for a `b [k, n]` that is never held whole (an im2col matrix, several
+/// times the size of the image it is made from): task by task, `fill_row(c0, kk, row)`
+/// writes `b(kk, c0..c0 + row.len())` for every `kk`, straight into the panels of
+/// that block of columns, which every row of `a` then runs against while they are in
+/// cache. Without it `b` would travel through memory three times (written, packed,
+/// read).
+///
+/// # Panics
+/// If a slice is too short for the shapes.
+pub(crate) fn matmul_column_blocks(
+    a: &[f32],
+    fill_row: impl Fn(usize, usize, &mut [f32]) + Sync,
+    out: &mut [f32],
+    (m, k, n): (usize, usize, usize),
+    epilogue: Epilogue,
+    precision: Precision,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if precision == Precision::Bf16 && super::bf16::Bf16Kernel::detect().is_some() {
+        // the native bf16 kernels pack `b` their own way: hand them all of it
+        let mut b = super::output_buffer(k * n);
+        if n > 0 {
+            for (kk, row) in b.chunks_exact_mut(n).enumerate() {
+                fill_row(0, kk, row);
+            }
+        }
+        return matmul(
+            a,
+            &b,
+            Strides::row_major(n),
+            out,
+            (m, k, n),
+            epilogue,
+            precision,
+        );
+    }
+    let tile = Tile::detect();
+    // `checked` wants a `b` to bound-check; `fill_row` writes the real one
+    let no_stride = Strides {
+        k_stride: 0,
+        n_stride: 0,
+    };
+    let Some(out) = checked(a, &[0.0], no_stride, out, (m, k, n), epilogue) else {
+        return;
+    };
+    let out_ptr = SendPtr(out.as_mut_ptr());
+    let (a, nr) = (&a[..m * k], tile.nr());
+    let round = precision == Precision::Bf16;
+    let block = (COLUMN_BLOCK_FLOATS / k).clamp(nr, NC) / nr * nr;
+    let run = |bi: usize, (data, line): &mut (Vec<f32>, Vec<f32>)| {
+        let c0 = bi * block;
+        let cols = block.min(n - c0);
+        let panels = cols.div_ceil(nr);
+        data.resize(panels * k * nr, 0.0);
+        line.resize(panels * nr, 0.0);
+        line[cols..].fill(0.0);
+        for kk in 0..k {
+            fill_row(c0, kk, &mut line[..cols]);
+            for (p, src) in line.chunks_exact(nr).enumerate() {
+                let dst = &mut data[(p * k + kk) * nr..(p * k + kk + 1) * nr];
+                dst.iter_mut().zip(src).for_each(|(d, &v)| *d = v);
+            }
+        }
+        if round {
+            round_slice(data);
+        }
+        let packed = PackedB {
+            data: std::mem::take(data),
+            k,
+            n,
+            nr,
+            first_panel: c0 / nr,
+        };
+        // SAFETY: block `bi` owns columns `c0..c0 + cols` of `out [m, n]`; `a [m, k]`
+        // and the panels of those columns cover it.
+        unsafe {
+            run_block(
+                tile,
+                a,
+                k,
+                &packed,
+                out_ptr.get(),
+                n,
+                (0, m),
+                (c0, cols),
+                epilogue,
+                round,
+            )
+        };
+        *data = packed.data;
+    };
+    let blocks = n.div_ceil(block);
+    if rayon::current_num_threads() <= 1 || m * n * k < SERIAL_WORK {
+        let mut scratch = Default::default();
+        (0..blocks).for_each(|bi| run(bi, &mut scratch));
+    } else {
+        (0..blocks)
+            .into_par_iter()
+            .for_each_init(Default::default, |scratch, bi| run(bi, scratch));
+    }
 }
 
 /// Checks the operands of a product (counting its FLOPs) and handles the empty
@@ -439,6 +554,39 @@ pub(crate) mod tests {
                     moved = moved.max((x - p).abs());
                 }
                 assert!(moved > 1e-4, "{tile:?}: bf16 results equal the f32 ones");
+            }
+        }
+    }
+
+    /// A `b` made block by block equals the same `b` given whole: blocks of
+    /// columns that end mid-panel and mid-block, one block, serial and parallel,
+    /// with both biases and an activation.
+    #[test]
+    fn column_blocks_match_whole_products() {
+        for (m, k, n) in [(5, 300, 1000), (16, 36, 2025), (1, 9, 7), (70, 576, 200)] {
+            let a = data(m * k, 1);
+            let b = data(k * n, 2);
+            let (bias, row_bias) = (data(n, 3), data(m, 4));
+            let ep = Epilogue {
+                bias: Some(&bias),
+                row_bias: Some(&row_bias),
+                act: AfterBias::Relu,
+            };
+            for precision in [Precision::F32, Precision::Bf16] {
+                let mut want = vec![f32::NAN; m * n];
+                let strides = Strides::row_major(n);
+                matmul(&a, &b, strides, &mut want, (m, k, n), ep, precision);
+                let fill = |c0: usize, kk: usize, row: &mut [f32]| {
+                    assert!(
+                        c0 + row.len() <= n && kk < k,
+                        "({kk}, {c0}+{}) past",
+                        row.len()
+                    );
+                    row.copy_from_slice(&b[kk * n + c0..kk * n + c0 + row.len()]);
+                };
+                let mut out = vec![f32::NAN; m * n];
+                matmul_column_blocks(&a, fill, &mut out, (m, k, n), ep, precision);
+                assert_eq!(out, want, "{m}x{k}x{n} {precision:?}");
             }
         }
     }

@@ -28,7 +28,7 @@ pub use depthwise::{depthwise_nhwc, DepthwiseDims};
 pub use dispatch::{backend, candle_product, uses_kernels, with_backend, Backend};
 pub(crate) use flash::{attention_cpu, attention_heads_cpu};
 pub use flash::{attention_f32, AttentionDims, AttentionLayout, RowLayout, K_BLOCK, Q_BLOCK};
-pub(crate) use gemm::{matmul, Epilogue};
+pub(crate) use gemm::{matmul, matmul_column_blocks, Epilogue};
 
 pub use gemm::{matmul_f32, Strides};
 pub use norm::layer_norm_channels_first;
