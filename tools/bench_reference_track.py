@@ -49,19 +49,21 @@ def synchronize():
         torch.cuda.synchronize()
 
 
-def main():
+def build_predictor():
+    """The reference video predictor, tiny, seeded weights (seed 2024), on DEVICE."""
     from sam2.build_sam import build_sam2_video_predictor
 
-    args = [a for i, a in enumerate(sys.argv[1:]) if not a.startswith("--") and sys.argv[i] not in OPTIONS_WITH_VALUES]
-    bf16 = "--bf16" in sys.argv[1:]
-    frames = int(args[0]) if args else 20
-    autocast = torch.autocast(DEVICE.split(":")[0], dtype=torch.bfloat16) if bf16 else contextlib.nullcontext()
     p = build_sam2_video_predictor("configs/sam2.1/sam2.1_hiera_t.yaml", ckpt_path=None, device=DEVICE)
     seeded.fill_seeded(p, 2024)
     p.eval()
     p.fill_hole_area = 0
-    timings = collections.defaultdict(list)
+    return p
 
+
+def instrument(p):
+    """Wraps the four modules of `p` so that each call appends its wall and CPU time to
+    the returned `(timings, cpu_timings)`, keyed by module name."""
+    timings = collections.defaultdict(list)
     cpu_timings = collections.defaultdict(list)
 
     def timed(name, fn):
@@ -79,10 +81,28 @@ def main():
     p.memory_attention.forward = timed("memory attention", p.memory_attention.forward)
     p.sam_mask_decoder.forward = timed("mask decoder", p.sam_mask_decoder.forward)
     p._encode_new_memory = timed("memory encoder", p._encode_new_memory)
+    return timings, cpu_timings
+
+
+@contextlib.contextmanager
+def frames_folder(frames):
+    """A temporary folder of `frames` frames named as `init_state` wants them, linked
+    (looped) from CROSSING."""
     with tempfile.TemporaryDirectory() as d:
         available = len([f for f in os.listdir(CROSSING) if f.endswith(".jpg")])
         for i in range(frames):
             os.symlink(os.path.abspath(os.path.join(CROSSING, f"{i % available + 1:04d}.jpg")), os.path.join(d, f"{i:05d}.jpg"))
+        yield d
+
+
+def main():
+    args = [a for i, a in enumerate(sys.argv[1:]) if not a.startswith("--") and sys.argv[i] not in OPTIONS_WITH_VALUES]
+    bf16 = "--bf16" in sys.argv[1:]
+    frames = int(args[0]) if args else 20
+    autocast = torch.autocast(DEVICE.split(":")[0], dtype=torch.bfloat16) if bf16 else contextlib.nullcontext()
+    p = build_predictor()
+    timings, cpu_timings = instrument(p)
+    with frames_folder(frames) as d:
         state = p.init_state(video_path=d)
         for k, (x, y, w, h) in enumerate(BOXES[:OBJECTS]):
             p.add_new_points_or_box(state, frame_idx=0, obj_id=k + 1, box=np.array([x, y, x + w, y + h], dtype=np.float32))

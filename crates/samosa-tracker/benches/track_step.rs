@@ -6,7 +6,9 @@
 //! `cargo bench -p samosa-tracker --bench track_step` (`TRACK_BENCH_FRAMES`, default 20;
 //! `TRACK_BENCH_PRECISION`: `f32` (default), `bf16` or `auto`). Each frame's line ends
 //! with the process's resident memory; a long run (`TRACK_BENCH_FRAMES=100`) shows
-//! whether its peak stays flat once the bank is full.
+//! whether its peak stays flat once the bank is full. With `TRACK_BENCH_LOCKSTEP=1`
+//! each tracked frame waits for a line on stdin (and the run ends at end of input):
+//! `tools/bench_side_by_side.py` so alternates our frames with the reference's.
 
 use candle_core::Device;
 use sam2::preprocess_frame;
@@ -80,7 +82,11 @@ fn main() {
     println!("frame 0 (prompted): {:.3} s", t.elapsed().as_secs_f64());
     let mut full_bank = Vec::new();
     let mut peak_at_full_bank = f64::NAN;
+    let lockstep = std::env::var("TRACK_BENCH_LOCKSTEP").as_deref() == Ok("1");
     for i in 1..frames {
+        if lockstep && std::io::stdin().read_line(&mut String::new()).unwrap_or(0) == 0 {
+            return;
+        }
         let frame = load(i);
         let t = Instant::now();
         let r = tracker.step(&frame).unwrap();
