@@ -121,6 +121,46 @@ fn main() -> candle_core::Result<()> {
             gflop / candle
         );
     }
+    // two-layer MLPs with GELU: (what, rows, in, hidden, out)
+    let mlps = [
+        ("trunk s1 mlp", 65536, 96, 384, 96),
+        ("trunk s2 mlp", 16384, 192, 768, 192),
+        ("trunk s3 mlp", 4096, 384, 1536, 384),
+        ("trunk s4 mlp", 1024, 768, 3072, 768),
+        ("memory attn mlp", 4096, 256, 2048, 256),
+        ("memory enc fuser mlp", 4096, 256, 1024, 256),
+    ];
+    for (what, m, k, h, n) in mlps {
+        if !what.contains(&only) {
+            continue;
+        }
+        let layer = |i: usize, o: usize| -> candle_core::Result<candle_nn::Linear> {
+            Ok(candle_nn::Linear::new(
+                Tensor::randn(0f32, 0.1, (o, i), &dev)?,
+                Some(Tensor::randn(0f32, 0.1, o, &dev)?),
+            ))
+        };
+        let (fc1, fc2) = (layer(k, h)?, layer(h, n)?);
+        let x = Tensor::randn(0f32, 1.0, (m, k), &dev)?;
+        let gelu = sam2_nn::Activation::Gelu;
+        let fused = time(iters, || {
+            sam2_nn::with_precision(precision, || sam2_nn::mlp2(&fc1, gelu, &fc2, &x)).unwrap();
+        });
+        let apart = time(iters, || {
+            sam2_nn::with_precision(precision, || {
+                sam2_nn::linear(&fc2, &sam2_nn::linear_act(&fc1, &x, gelu)?)
+            })
+            .unwrap();
+        });
+        let gflop = 2.0 * (m * h * (k + n)) as f64 / 1e9;
+        println!(
+            "{what:>22}: [{m}x{k}] -> {h} -> {n} fused {:8.2} ms {:6.1} GFLOP/s (layers apart {:8.2} ms {:6.1})",
+            fused * 1e3,
+            gflop / fused,
+            apart * 1e3,
+            gflop / apart
+        );
+    }
     // attention: (what, groups, Nq, Nk, d, dv)
     let attn = [
         ("trunk s1 window", 1024, 64, 64, 96, 96),

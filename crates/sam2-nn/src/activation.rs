@@ -72,11 +72,11 @@ pub fn linear_act(layer: &Linear, x: &Tensor, act: Activation) -> Result<Tensor>
     linear_then(layer, x, Some(act))
 }
 
-/// `fc2(act(fc1(x)))`, an MLP block's two layers on `x [..., in]`. In bf16 on a CPU
-/// with native bf16 products (AMX, AVX512-BF16) one fused kernel keeps each block of
-/// hidden activations in bf16 in cache between the two products; elsewhere
-/// [`linear_act`] then [`linear`] (the same values: the hidden layer is rounded to
-/// bf16 as the second product's operand either way).
+/// `fc2(act(fc1(x)))`, an MLP block's two layers on `x [..., in]`. On CPU (f32
+/// tensors) one fused kernel keeps each block of hidden activations in cache between
+/// the two products (in bf16 on a CPU with native bf16 products; in f32 for layers of
+/// up to 512 K weights, beyond which reading the weights once per block costs more);
+/// otherwise [`linear_act`] then [`linear`]. The values are the same either way.
 pub fn mlp2(fc1: &Linear, act: Activation, fc2: &Linear, x: &Tensor) -> Result<Tensor> {
     if let Some(out) = mlp2_fused(fc1, act, fc2, x)? {
         return Ok(out);
@@ -86,80 +86,66 @@ pub fn mlp2(fc1: &Linear, act: Activation, fc2: &Linear, x: &Tensor) -> Result<T
 
 /// Whether [`mlp2`] runs fused on `x` here (then it needs no chunking of the tokens).
 pub(crate) fn mlp2_is_fused(fc1: &Linear, fc2: &Linear, x: &Tensor) -> bool {
-    cfg!(target_arch = "x86_64")
-        && crate::kernels::uses_kernels(&[x, fc1.weight(), fc2.weight()])
-        && crate::current_precision() == crate::Precision::Bf16
-        && crate::Precision::bf16_is_native()
+    let (Ok((h, k)), Ok((n, _))) = (fc1.weight().dims2(), fc2.weight().dims2()) else {
+        return false;
+    };
+    crate::kernels::uses_kernels(&[x, fc1.weight(), fc2.weight()])
+        && crate::kernels::mlp2_fuses((k, h, n), crate::current_precision())
 }
 
 fn mlp2_fused(fc1: &Linear, act: Activation, fc2: &Linear, x: &Tensor) -> Result<Option<Tensor>> {
-    #[cfg(target_arch = "x86_64")]
-    {
-        let Some(kernel) = crate::kernels::bf16_kernel() else {
-            return Ok(None);
-        };
-        if !mlp2_is_fused(fc1, fc2, x) {
-            return Ok(None);
-        }
-        let (w1, w2) = (fc1.weight().contiguous()?, fc2.weight().contiguous()?);
-        let ((h, k), (n, h2)) = (w1.dims2()?, w2.dims2()?);
-        let dims = x.dims().to_vec();
-        if dims.last() != Some(&k) || h2 != h {
-            candle_core::bail!("mlp: input {dims:?} for layers [{h}, {k}] and [{n}, {h2}]")
-        }
-        let rows = x.elem_count() / k.max(1);
-        if rows == 0 || k == 0 || h == 0 || n == 0 {
-            return Ok(None);
-        }
-        let bias = |l: &Linear| -> Result<Option<Vec<f32>>> {
-            l.bias()
-                .map(|b| b.to_dtype(DType::F32)?.to_vec1::<f32>())
-                .transpose()
-        };
-        let (b1, b2) = (bias(fc1)?, bias(fc2)?);
-        let x = x.contiguous()?;
-        let mut out = crate::kernels::output_buffer(rows * n);
-        {
-            let (xs, xl) = x.storage_and_layout();
-            let (s1, l1) = w1.storage_and_layout();
-            let (s2, l2) = w2.storage_and_layout();
-            let first = Epilogue {
-                bias: b1.as_deref(),
-                row_bias: None,
-                act: Activation::after_bias(Some(act)),
-            };
-            let second = Epilogue {
-                bias: b2.as_deref(),
-                row_bias: None,
-                act: AfterBias::Identity,
-            };
-            // SAFETY: `bf16_kernel` names a kernel this CPU supports; the shapes are
-            // checked above and the slices are dense tensors of them.
-            unsafe {
-                crate::kernels::mlp2_bf16(
-                    kernel,
-                    dense_f32(&xs, xl)?,
-                    (rows, k),
-                    dense_f32(&s1, l1)?,
-                    first,
-                    dense_f32(&s2, l2)?,
-                    second,
-                    (h, n),
-                    &mut out,
-                )
-            };
-        }
-        let mut out_dims = dims;
-        if let Some(last) = out_dims.last_mut() {
-            *last = n;
-        }
-        Ok(Some(Tensor::from_vec(out, out_dims, x.device())?))
+    if !mlp2_is_fused(fc1, fc2, x) {
+        return Ok(None);
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        let _ = (fc1, act, fc2, x);
-        Ok(None)
+    let (w1, w2) = (fc1.weight().contiguous()?, fc2.weight().contiguous()?);
+    let ((h, k), (n, h2)) = (w1.dims2()?, w2.dims2()?);
+    let dims = x.dims().to_vec();
+    if dims.last() != Some(&k) || h2 != h {
+        candle_core::bail!("mlp: input {dims:?} for layers [{h}, {k}] and [{n}, {h2}]")
     }
+    let rows = x.elem_count() / k.max(1);
+    if rows == 0 || k == 0 || h == 0 || n == 0 {
+        return Ok(None);
+    }
+    let bias = |l: &Linear| -> Result<Option<Vec<f32>>> {
+        l.bias()
+            .map(|b| b.to_dtype(DType::F32)?.to_vec1::<f32>())
+            .transpose()
+    };
+    let (b1, b2) = (bias(fc1)?, bias(fc2)?);
+    let x = x.contiguous()?;
+    let mut out = crate::kernels::output_buffer(rows * n);
+    {
+        let (xs, xl) = x.storage_and_layout();
+        let (s1, l1) = w1.storage_and_layout();
+        let (s2, l2) = w2.storage_and_layout();
+        let first = Epilogue {
+            bias: b1.as_deref(),
+            row_bias: None,
+            act: Activation::after_bias(Some(act)),
+        };
+        let second = Epilogue {
+            bias: b2.as_deref(),
+            row_bias: None,
+            act: AfterBias::Identity,
+        };
+        crate::kernels::mlp2(
+            dense_f32(&xs, xl)?,
+            (rows, k),
+            dense_f32(&s1, l1)?,
+            first,
+            dense_f32(&s2, l2)?,
+            second,
+            (h, n),
+            &mut out,
+            crate::current_precision(),
+        );
+    }
+    let mut out_dims = dims;
+    if let Some(last) = out_dims.last_mut() {
+        *last = n;
+    }
+    Ok(Some(Tensor::from_vec(out, out_dims, x.device())?))
 }
 
 fn linear_then(layer: &Linear, x: &Tensor, act: Option<Activation>) -> Result<Tensor> {
@@ -403,9 +389,9 @@ mod tests {
         }
     }
 
-    /// The fused two-layer kernel gives exactly the two layers run apart (in bf16 on a
-    /// CPU with native bf16 products; elsewhere it is them), odd widths and a tail of
-    /// rows included.
+    /// The fused two-layer kernel gives exactly the two layers run apart, in f32 and in
+    /// bf16 (native where the CPU has bf16 products, emulated elsewhere): odd widths, a
+    /// tail of rows and a single row included, on all threads and on one.
     #[test]
     fn fused_mlp_equals_its_layers() {
         let dev = candle_core::Device::Cpu;

@@ -317,6 +317,107 @@ pub(crate) fn matmul_column_blocks(
     }
 }
 
+/// Rows per task of [`mlp2`]: a whole number of micro-tile rows of every tile family
+/// (4, 6, 12) whose hidden activations (`rows × h` f32, 288 KB at SAM 2's widest
+/// hidden layer but one, 1,536) stay in L2 between the two products.
+const MLP_ROWS: usize = 48;
+
+/// Weights of both layers (floats) up to which [`mlp2_fuses`] in f32: every task of
+/// [`mlp2`] reads them all, which for wider layers costs more than the hidden layer's
+/// trip through memory it saves (measured on Zen 3: Hiera's stage-1 and stage-2 MLPs
+/// 1.5-1.9x faster fused, the memory encoder's about even, stage 3 and 4 and the
+/// memory attention's (1-5 M weights) 0-10% slower).
+const FUSED_MLP_WEIGHTS: usize = 1 << 19;
+
+/// Whether [`mlp2`] is the faster way to run an MLP of these widths (`k → h → n`).
+pub(crate) fn mlp2_fuses((k, h, n): (usize, usize, usize), precision: Precision) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if precision == Precision::Bf16 && super::bf16::Bf16Kernel::detect().is_some() {
+        return true;
+    }
+    let _ = precision;
+    (k + n) * h <= FUSED_MLP_WEIGHTS
+}
+
+/// Two linear layers with an activation between them, `out [m, n] = act(x · w1ᵀ +
+/// b1) · w2ᵀ + b2` for `x [m, k]`, `w1 [h, k]`, `w2 [n, h]`, fused: each task's
+/// block of hidden activations is made in cache and read back from there by the
+/// second product, so the `[m, h]` hidden layer never goes through memory. The values
+/// are those of the two products run apart with [`matmul`] (the same tiles, the same
+/// order of the sums; in bf16 the hidden layer is rounded as the second product's
+/// operand either way). In bf16 on a CPU with native bf16 products, the bf16 kernel's
+/// fused MLP. Epilogues without a row bias; every dimension at least 1.
+///
+/// # Panics
+/// If a slice is too short for the shapes, a dimension is 0 or an epilogue has a row
+/// bias.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn mlp2(
+    x: &[f32],
+    (m, k): (usize, usize),
+    w1: &[f32],
+    first: Epilogue,
+    w2: &[f32],
+    second: Epilogue,
+    (h, n): (usize, usize),
+    out: &mut [f32],
+    precision: Precision,
+) {
+    assert!(m > 0 && k > 0 && h > 0 && n > 0, "mlp: an empty dimension");
+    assert!(
+        x.len() >= m * k && w1.len() >= h * k && w2.len() >= n * h && out.len() >= m * n,
+        "mlp: slices too short for [{m}, {k}] -> {h} -> {n}"
+    );
+    assert!(first.row_bias.is_none() && second.row_bias.is_none());
+    assert!(first.bias.is_none_or(|b| b.len() == h) && second.bias.is_none_or(|b| b.len() == n));
+    #[cfg(target_arch = "x86_64")]
+    if let (Precision::Bf16, Some(kernel)) = (precision, super::bf16::Bf16Kernel::detect()) {
+        // SAFETY: `detect` names a kernel the CPU supports; the shapes are checked.
+        return unsafe { super::bf16::mlp2(kernel, x, (m, k), w1, first, w2, second, (h, n), out) };
+    }
+    super::count_flops(2 * m * h * (k + n));
+    let tile = Tile::detect();
+    let round = precision == Precision::Bf16;
+    let (p1, p2) = rayon::join(
+        || PackedB::pack(w1, Strides::transposed(k), k, h, tile, round),
+        || PackedB::pack(w2, Strides::transposed(h), h, n, tile, round),
+    );
+    let out_ptr = SendPtr(out.as_mut_ptr());
+    let run = |t: usize, hidden: &mut Vec<f32>| {
+        let r0 = t * MLP_ROWS;
+        let rows = MLP_ROWS.min(m - r0);
+        hidden.resize(rows * h, 0.0);
+        // SAFETY: `hidden [rows, h]` is this task's; task `t` alone writes rows
+        // `r0..r0 + rows` of `out [m, n]`; `x` and the panels cover both products.
+        unsafe {
+            let x = &x[r0 * k..(r0 + rows) * k];
+            let (hp, op) = (hidden.as_mut_ptr(), out_ptr.get().add(r0 * n));
+            run_block(tile, x, k, &p1, hp, h, (0, rows), (0, h), first, round);
+            run_block(
+                tile,
+                hidden,
+                h,
+                &p2,
+                op,
+                n,
+                (0, rows),
+                (0, n),
+                second,
+                round,
+            );
+        }
+    };
+    let tasks = m.div_ceil(MLP_ROWS);
+    if rayon::current_num_threads() <= 1 || tasks == 1 || m * h * (k + n) < SERIAL_WORK {
+        let mut hidden = Vec::new();
+        (0..tasks).for_each(|t| run(t, &mut hidden));
+    } else {
+        (0..tasks)
+            .into_par_iter()
+            .for_each_init(Vec::new, |hidden, t| run(t, hidden));
+    }
+}
+
 /// Checks the operands of a product (counting its FLOPs) and handles the empty
 /// cases: `Some(out [m, n])` when there is a product to compute (`m, k, n ≥ 1`).
 ///

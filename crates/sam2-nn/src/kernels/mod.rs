@@ -28,7 +28,7 @@ pub use depthwise::{depthwise_nhwc, DepthwiseDims};
 pub use dispatch::{backend, candle_product, uses_kernels, with_backend, Backend};
 pub(crate) use flash::{attention_cpu, attention_heads_cpu};
 pub use flash::{attention_f32, AttentionDims, AttentionLayout, RowLayout, K_BLOCK, Q_BLOCK};
-pub(crate) use gemm::{matmul, matmul_column_blocks, Epilogue};
+pub(crate) use gemm::{matmul, matmul_column_blocks, mlp2, mlp2_fuses, Epilogue};
 
 pub use gemm::{matmul_f32, Strides};
 pub use norm::layer_norm_channels_first;
@@ -71,14 +71,6 @@ impl PlainNumber for f32 {}
 impl PlainNumber for u16 {}
 
 /// The native bf16 kernel of this CPU, if any (AMX, AVX512-BF16).
-#[cfg(target_arch = "x86_64")]
-pub(crate) fn bf16_kernel() -> Option<bf16::Bf16Kernel> {
-    bf16::Bf16Kernel::detect()
-}
-
-#[cfg(target_arch = "x86_64")]
-pub(crate) use bf16::mlp2 as mlp2_bf16;
-
 /// A raw pointer that may cross threads, for kernels whose tasks write disjoint
 /// (but interleaved) parts of one output.
 #[derive(Clone, Copy)]
