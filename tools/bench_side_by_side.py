@@ -55,7 +55,9 @@ def main():
     args = [a for i, a in enumerate(sys.argv[2:], 2) if not a.startswith("--") and sys.argv[i - 1] not in ("--precision", "--threads")]
     frames = int(args[0]) if args else 20
     precision = ref.option("--precision", "f32")
-    env = dict(os.environ, TRACK_BENCH_LOCKSTEP="1", TRACK_BENCH_FRAMES=str(frames),
+    # one frame more than run: after our last frame the bench still waits for a line,
+    # and ends at end of input instead of timing its modules beside the reference
+    env = dict(os.environ, TRACK_BENCH_LOCKSTEP="1", TRACK_BENCH_FRAMES=str(frames + 1),
                TRACK_BENCH_PRECISION=precision, RAYON_NUM_THREADS=str(ref.THREADS))
     proc = subprocess.Popen([binary, "--bench"], env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     for line in proc.stdout:
@@ -94,7 +96,7 @@ def main():
                 if i >= FULL_BANK:
                     rows.append((o, r))
     proc.stdin.close()
-    proc.terminate()
+    proc.wait()
     if not rows:
         raise SystemExit(f"no frame at a full bank: run at least {FULL_BANK + 1} frames")
     print(f"\nat a full bank, {len(rows)} frame pairs (frames {FULL_BANK}-{frames - 1}); "
