@@ -41,8 +41,8 @@ impl Conv2dConfig {
 
 /// `nn.Conv2d` with a bias, as one matrix product per image on CPU (f32): a 1×1
 /// convolution reads the image in place (channels-first or a channels-first view of
-/// channels-last data), a larger kernel through an im2col matrix; both write the
-/// output with the bias applied. Elsewhere candle's `conv2d`.
+/// channels-last data), a larger kernel through im2col blocks that each task builds
+/// in cache; both write the output with the bias applied. Elsewhere candle's `conv2d`.
 /// Keys `weight` `[out, in, k, k]`, `bias` `[out]`.
 #[derive(Debug, Clone)]
 pub struct Conv2d {

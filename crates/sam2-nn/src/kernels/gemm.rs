@@ -306,14 +306,23 @@ pub(crate) fn matmul_column_blocks(
         };
         *data = packed.data;
     };
-    let blocks = n.div_ceil(block);
-    if rayon::current_num_threads() <= 1 || m * n * k < SERIAL_WORK {
-        let mut scratch = Default::default();
-        (0..blocks).for_each(|bi| run(bi, &mut scratch));
+    for_each_task(n.div_ceil(block), m * n * k >= SERIAL_WORK, run);
+}
+
+/// `run(t, scratch)` for tasks `0..tasks`, on all threads when `parallel` (and there
+/// are several threads and tasks), each thread with a scratch of its own.
+fn for_each_task<S: Default + Send>(
+    tasks: usize,
+    parallel: bool,
+    run: impl Fn(usize, &mut S) + Sync,
+) {
+    if !parallel || tasks <= 1 || rayon::current_num_threads() <= 1 {
+        let mut scratch = S::default();
+        (0..tasks).for_each(|t| run(t, &mut scratch));
     } else {
-        (0..blocks)
+        (0..tasks)
             .into_par_iter()
-            .for_each_init(Default::default, |scratch, bi| run(bi, scratch));
+            .for_each_init(S::default, |scratch, t| run(t, scratch));
     }
 }
 
@@ -323,10 +332,11 @@ pub(crate) fn matmul_column_blocks(
 const MLP_ROWS: usize = 48;
 
 /// Weights of both layers (floats) up to which [`mlp2_fuses`] in f32: every task of
-/// [`mlp2`] reads them all, which for wider layers costs more than the hidden layer's
-/// trip through memory it saves (measured on Zen 3: Hiera's stage-1 and stage-2 MLPs
-/// 1.5-1.9x faster fused, the memory encoder's about even, stage 3 and 4 and the
-/// memory attention's (1-5 M weights) 0-10% slower).
+/// [`mlp2`] reads them all, which for wider layers may cost more than the hidden
+/// layer's trip through memory it saves. On Zen 3 (kernels bench, 2 threads) Hiera's
+/// stage-1 and stage-2 MLPs ran 1.3-1.9x faster fused than with their whole hidden
+/// layer apart, the memory encoder's about even; stage 3-4 and the memory attention's
+/// (1-5 M weights) 0-10% slower, within that machine's noise.
 const FUSED_MLP_WEIGHTS: usize = 1 << 19;
 
 /// Whether [`mlp2`] is the faster way to run an MLP of these widths (`k → h → n`).
@@ -407,15 +417,7 @@ pub(crate) fn mlp2(
             );
         }
     };
-    let tasks = m.div_ceil(MLP_ROWS);
-    if rayon::current_num_threads() <= 1 || tasks == 1 || m * h * (k + n) < SERIAL_WORK {
-        let mut hidden = Vec::new();
-        (0..tasks).for_each(|t| run(t, &mut hidden));
-    } else {
-        (0..tasks)
-            .into_par_iter()
-            .for_each_init(Vec::new, |hidden, t| run(t, hidden));
-    }
+    for_each_task(m.div_ceil(MLP_ROWS), m * h * (k + n) >= SERIAL_WORK, run);
 }
 
 /// Checks the operands of a product (counting its FLOPs) and handles the empty
