@@ -27,6 +27,12 @@ pub const Q_BLOCK: usize = 256;
 /// `[Q_BLOCK, K_BLOCK]` (252 KB), stay in L2.
 pub const K_BLOCK: usize = 252;
 
+/// Groups whose keys and values pack into at most this many elements (64 KB) are
+/// small: tasks then take several whole groups (the windows of Hiera's first stages).
+const SMALL_GROUP_ELEMS: usize = 1 << 14;
+/// The work a task of small groups aims at, in FLOP.
+const SMALL_TASK_FLOPS: usize = 8 << 20;
+
 /// Shapes of one attention problem; all operands row-major and dense.
 #[derive(Debug, Clone, Copy)]
 pub struct AttentionDims {
@@ -183,15 +189,18 @@ pub fn attention_f32(
 /// One group's keys and values packed as the microkernel's broadcast tiles: keys in
 /// tiles of `mr` keys over the `d` channels (`[tile][d][mr]`), values in tiles of
 /// `mr` value channels over the keys (`[tile][nk][mr]`), zero past the end.
+#[derive(Default)]
 struct PackedKeys {
     keys: Vec<f32>,
     values: Vec<f32>,
 }
 
 impl PackedKeys {
+    /// Packs one group's keys and values into these buffers (reusing their memory):
     /// `k` and `v` start at the group's first row; rows `k_ld` and `v_ld` apart.
     #[allow(clippy::too_many_arguments)]
-    fn pack(
+    fn pack_into(
+        &mut self,
         tile: Tile,
         k: &[f32],
         k_ld: usize,
@@ -199,19 +208,26 @@ impl PackedKeys {
         v_ld: usize,
         (nk, d, dv): (usize, usize, usize),
         round: bool,
-    ) -> Self {
+    ) {
         let mr = tile.mr();
-        let mut keys = vec![0f32; nk.div_ceil(mr) * d * mr];
+        let keys = &mut self.keys;
+        keys.clear();
+        keys.resize(nk.div_ceil(mr) * d * mr, 0.0);
         let pack_keys = |(t, dst): (usize, &mut [f32])| {
             let rows = mr.min(nk - t * mr);
             tile.pack_tile(&k[t * mr * k_ld..], k_ld, rows, 0, d, dst, round);
         };
-        let mut values = vec![0f32; dv.div_ceil(mr) * nk * mr];
+        let values = &mut self.values;
+        values.clear();
+        values.resize(dv.div_ceil(mr) * nk * mr, 0.0);
         let pack_values = |(t, dst): (usize, &mut [f32])| {
             let c0 = t * mr;
             let cols = mr.min(dv - c0);
             for (j, step) in dst.chunks_exact_mut(mr).enumerate() {
-                step[..cols].copy_from_slice(&v[j * v_ld + c0..j * v_ld + c0 + cols]);
+                // an element loop: a copy call per few values costs more than the copy
+                for (d, &x) in step[..cols].iter_mut().zip(&v[j * v_ld + c0..][..cols]) {
+                    *d = x;
+                }
             }
             if round {
                 round_slice(dst);
@@ -227,7 +243,6 @@ impl PackedKeys {
             keys.chunks_mut(d * mr).enumerate().for_each(pack_keys);
             values.chunks_mut(nk * mr).enumerate().for_each(pack_values);
         }
-        Self { keys, values }
     }
 }
 
@@ -268,9 +283,9 @@ fn attention_with(
     }
     super::count_flops(2 * groups * nq * nk * (d + dv));
     let shape = (nk, d, dv);
-    let group = |g: usize| {
+    let pack_group = |g: usize, packed: &mut PackedKeys| {
         let (_, k0, v0, _) = layout.starts(g);
-        PackedKeys::pack(
+        packed.pack_into(
             tile,
             &k[k0..],
             layout.k.row_stride,
@@ -280,33 +295,63 @@ fn attention_with(
             round,
         )
     };
+    let out_ptr = super::SendPtr(out.as_mut_ptr());
+    // task `t` with the packed keys of groups `first..first + packed.len()`
+    let run_task = |t: usize, packed: &[PackedKeys], first: usize, scratch: &mut Scratch| {
+        // SAFETY: the layout was checked above; tasks write disjoint rows (or
+        // disjoint heads of rows) of `out`.
+        unsafe {
+            let task = layout.query_task(t, nq, Q_BLOCK, out_ptr);
+            query_block(
+                tile,
+                &q[task.q_start..],
+                layout.q.row_stride,
+                &packed[task.group - first],
+                task.out,
+                task.rows,
+                shape,
+                scale,
+                round,
+                scratch,
+            )
+        };
+    };
+    if groups > 1 && nq <= Q_BLOCK && nk * (d + dv) <= SMALL_GROUP_ELEMS {
+        // many small groups (windows): each task packs and runs a run of whole
+        // groups, its keys still in cache, instead of one task per group after a
+        // pass that packs them all
+        let per_group = 2 * nq * nk * (d + dv);
+        let per_task = (SMALL_TASK_FLOPS / per_group.max(1))
+            .clamp(1, groups.div_ceil(4 * rayon::current_num_threads()));
+        (0..groups.div_ceil(per_task))
+            .into_par_iter()
+            .for_each_init(
+                || (Scratch::default(), PackedKeys::default()),
+                |(scratch, packed), t| {
+                    for g in t * per_task..groups.min((t + 1) * per_task) {
+                        pack_group(g, packed);
+                        // one query block per group: task `g`
+                        run_task(g, std::slice::from_ref(packed), g, scratch);
+                    }
+                },
+            );
+        return;
+    }
+    let group = |g: usize| {
+        let mut packed = PackedKeys::default();
+        pack_group(g, &mut packed);
+        packed
+    };
     let packed: Vec<PackedKeys> = if groups > 1 {
         (0..groups).into_par_iter().map(group).collect()
     } else {
         vec![group(0)]
     };
     // one task per (group, query block); the last block of a group may be short
-    let out_ptr = super::SendPtr(out.as_mut_ptr());
     (0..groups * nq.div_ceil(Q_BLOCK))
         .into_par_iter()
         .for_each_init(Scratch::default, |scratch, t| {
-            // SAFETY: the layout was checked above; tasks write disjoint rows (or
-            // disjoint heads of rows) of `out`.
-            unsafe {
-                let task = layout.query_task(t, nq, Q_BLOCK, out_ptr);
-                query_block(
-                    tile,
-                    &q[task.q_start..],
-                    layout.q.row_stride,
-                    &packed[task.group],
-                    task.out,
-                    task.rows,
-                    shape,
-                    scale,
-                    round,
-                    scratch,
-                )
-            };
+            run_task(t, &packed, 0, scratch)
         });
 }
 
@@ -400,15 +445,9 @@ unsafe fn query_block(
     let panels = rows.div_ceil(nr);
     let width = panels * nr;
     // qᵀ panels: element (channel c, query i) of panel p at [p][c][i - p·nr]
-    s.queries.clear();
     s.queries.resize(panels * d * nr, 0.0);
     for (p, dst) in s.queries.chunks_exact_mut(d * nr).enumerate() {
-        for i in 0..nr.min(rows - p * nr) {
-            let src = &q[(p * nr + i) * q_ld..][..d];
-            for (c, &x) in src.iter().enumerate() {
-                dst[c * nr + i] = x;
-            }
-        }
+        tile.pack_transposed_panel(&q[p * nr * q_ld..], q_ld, nr.min(rows - p * nr), d, dst);
     }
     if round {
         round_slice(&mut s.queries);
@@ -960,6 +999,66 @@ pub(crate) mod tests {
                 .map(|(&a, &b)| (a as f64 - b).abs())
                 .fold(0f64, f64::max);
             assert!(err < 2e-5, "{tile:?}: max abs err {err:e}");
+        }
+    }
+
+    /// Many small groups (windows), which tasks take several at a time: runs of
+    /// groups with a short last one, queries and keys short of a panel or a tile.
+    #[test]
+    fn small_groups_match_plain_softmax_attention() {
+        let dev = Device::Cpu;
+        let dims = AttentionDims {
+            groups: 45,
+            queries: 19,
+            keys: 33,
+            head_dim: 24,
+            value_dim: 8,
+        };
+        assert!(dims.keys * (dims.head_dim + dims.value_dim) <= SMALL_GROUP_ELEMS);
+        let data = |tag: &str, n: usize, dim: usize| -> Vec<f32> {
+            let t = sam2_testkit::seeded_input(5, tag, &[dims.groups, n, dim], &dev).unwrap();
+            (t * 4.0)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+        };
+        let q = data("q", dims.queries, dims.head_dim);
+        let k = data("k", dims.keys, dims.head_dim);
+        let v = data("v", dims.keys, dims.value_dim);
+        let scale = 1.0 / (dims.head_dim as f64).sqrt();
+        let want = naive(&q, &k, &v, dims, scale);
+        for threads in [1, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            for tile in Tile::supported() {
+                let mut out = vec![f32::NAN; dims.groups * dims.queries * dims.value_dim];
+                pool.install(|| {
+                    attention_with(
+                        tile,
+                        &q,
+                        &k,
+                        &v,
+                        &mut out,
+                        dims,
+                        AttentionLayout::dense(dims),
+                        scale as f32,
+                        Precision::F32,
+                    )
+                });
+                let err = out
+                    .iter()
+                    .zip(&want)
+                    .map(|(&a, &b)| (a as f64 - b).abs())
+                    .fold(0f64, f64::max);
+                assert!(
+                    err < 2e-5,
+                    "{tile:?}, {threads} threads: max abs err {err:e}"
+                );
+            }
         }
     }
 

@@ -89,6 +89,27 @@ impl Tile {
         }
     }
 
+    /// Packs rows `0..rows` (`rows ≤ nr()`), columns `0..kc` of the row-major `a` as
+    /// one panel of their transpose (`dst [kc][nr]`, zero past `rows`): the panel
+    /// layout of [`Self::pack_tile`] for `nr()` rows.
+    ///
+    /// # Panics
+    /// As [`Self::pack_tile`].
+    pub(crate) fn pack_transposed_panel(
+        self,
+        a: &[f32],
+        lda: usize,
+        rows: usize,
+        kc: usize,
+        dst: &mut [f32],
+    ) {
+        match self {
+            Tile::Avx512 => pack::<32>(a, lda, rows, 0, kc, dst),
+            Tile::Avx2 => pack::<16>(a, lda, rows, 0, kc, dst),
+            Tile::Portable => pack::<8>(a, lda, rows, 0, kc, dst),
+        }
+    }
+
     /// `C[rows × ncols] (+)= tile · panel`: accumulates into `C` when `accumulate`,
     /// else overwrites it.
     ///
