@@ -1,6 +1,7 @@
 //! `samosa bench`: per-frame latency of a method on your checkpoint and frames,
-//! per part of the track step, and peak memory. The frames are looped, so a short
-//! clip measures a long run.
+//! per part of the track step, and memory (the process's peak and the bank's size
+//! after the warm-up and at the end). The frames are looped, so a short clip
+//! measures a long run.
 
 use crate::track::{Input, InputArgs};
 use crate::tracker_args::TrackerArgs;
@@ -16,7 +17,9 @@ pub struct Args {
     /// Tracked frames to time (the clip is looped).
     #[arg(long, default_value_t = 40)]
     steps: usize,
-    /// Frames not counted at the start: the memory bank fills during the first 15.
+    /// Frames not counted at the start: the attended memories fill during the first
+    /// 15 (SAMOSA's archive of older frames takes longer; the memory lines give the
+    /// bank's size).
     #[arg(long, default_value_t = 16)]
     warmup: usize,
     /// Times each module of the per-module table is run (the median is shown).
@@ -55,9 +58,20 @@ pub fn run(args: Args) -> Result<()> {
     let bar = indicatif::ProgressBar::new((args.warmup + args.steps) as u64);
     let mut timed: Vec<StepTimes> = Vec::new();
     let mut flops = 0u64;
+    // the process's memory and the bank's size once warm and at the end: a long run
+    // should hold both flat once the bank is full
+    let memory_now = |tracker: &samosa_tracker::Tracker| MemoryNow {
+        process_mb: sam2_nn::kernels::process_memory_mb(),
+        bank_frames: tracker.bank().len(),
+        bank_mb: tracker.bank().tensor_bytes() as f64 / 1e6,
+    };
+    let mut warm = memory_now(&tracker);
     for i in 1..=args.warmup + args.steps {
         let before = sam2_nn::kernels::flop_count();
         let r = tracker.step(&frames[i % frames.len()])?;
+        if i == args.warmup {
+            warm = memory_now(&tracker);
+        }
         if i > args.warmup {
             timed.push(r.times);
             flops += sam2_nn::kernels::flop_count() - before;
@@ -102,16 +116,37 @@ pub fn run(args: Args) -> Result<()> {
         "products per step: {step_gflop:.0} GFLOP, {:.0} GFLOP/s over the whole step",
         step_gflop / total
     );
-    module_table(&model, &tracker, &frames[0], args.module_repeats as usize)?;
+    let end = memory_now(&tracker);
     println!(
-        "memory bank: {} frames, {:.1} MB of tensors",
-        tracker.bank().len(),
-        tracker.bank().tensor_bytes() as f64 / 1e6
+        "memory after the {} warm-up frames: {}\nmemory after all {} frames:     {}",
+        args.warmup,
+        warm,
+        args.warmup + args.steps,
+        end
     );
-    if let Some((peak, now)) = sam2_nn::kernels::process_memory_mb() {
-        println!("process memory: peak {peak:.0} MB, now {now:.0} MB");
-    }
+    module_table(&model, &tracker, &frames[0], args.module_repeats as usize)?;
     Ok(())
+}
+
+/// What [`run`] reports of memory at one point of the run.
+struct MemoryNow {
+    /// The process's `(peak, current)` resident memory, where the OS tells it.
+    process_mb: Option<(f64, f64)>,
+    bank_frames: usize,
+    bank_mb: f64,
+}
+
+impl std::fmt::Display for MemoryNow {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if let Some((peak, now)) = self.process_mb {
+            write!(f, "process peak {peak:.0} MB, now {now:.0} MB; ")?;
+        }
+        write!(
+            f,
+            "memory bank {} frames, {:.1} MB of tensors",
+            self.bank_frames, self.bank_mb
+        )
+    }
 }
 
 /// The model's modules once more on one frame, with SAM 2.1's choice of memories from

@@ -7,7 +7,8 @@
 //! are packed once into the microkernel's panels ([`super::microkernel`]); each rayon
 //! task takes one block of queries and walks over all keys, the score block and the
 //! key block staying in the core's L2 cache, with no allocation, synchronization or
-//! tensor bookkeeping inside the loop.
+//! tensor bookkeeping inside the loop. Many small groups (Hiera's windows) go several
+//! to a task instead, each packed by the task that runs it.
 
 use super::dense_f32;
 use super::gemm::KC;
