@@ -982,25 +982,36 @@ pub(crate) mod tests {
         let scale = 1.0 / (dims.head_dim as f64).sqrt();
         let want = naive(&q, &k, &v, dims, scale);
         for tile in Tile::supported() {
-            let mut out = vec![0f32; dims.groups * dims.queries * dims.value_dim];
-            attention_with(
-                tile,
-                &q,
-                &k,
-                &v,
-                &mut out,
-                dims,
-                AttentionLayout::dense(dims),
-                scale as f32,
-                Precision::F32,
-            );
-            let err = out
-                .iter()
-                .zip(&want)
-                .map(|(&a, &b)| (a as f64 - b).abs())
-                .fold(0f64, f64::max);
+            let err = f32_error(tile, (&q, &k, &v), dims, scale, &want);
             assert!(err < 2e-5, "{tile:?}: max abs err {err:e}");
         }
+    }
+
+    /// The largest difference from `want` of [`attention_with`] in f32 on `tile`, dense
+    /// operands; NaN if an output was not written.
+    fn f32_error(
+        tile: Tile,
+        (q, k, v): (&[f32], &[f32], &[f32]),
+        dims: AttentionDims,
+        scale: f64,
+        want: &[f64],
+    ) -> f64 {
+        let mut out = vec![f32::NAN; dims.groups * dims.queries * dims.value_dim];
+        attention_with(
+            tile,
+            q,
+            k,
+            v,
+            &mut out,
+            dims,
+            AttentionLayout::dense(dims),
+            scale as f32,
+            Precision::F32,
+        );
+        out.iter()
+            .zip(want)
+            .map(|(&a, &b)| (a as f64 - b).abs())
+            .fold(0f64, |m, d| if d.is_nan() || d > m { d } else { m })
     }
 
     /// Many small groups (windows), which tasks take several at a time: runs of
@@ -1036,25 +1047,7 @@ pub(crate) mod tests {
                 .build()
                 .unwrap();
             for tile in Tile::supported() {
-                let mut out = vec![f32::NAN; dims.groups * dims.queries * dims.value_dim];
-                pool.install(|| {
-                    attention_with(
-                        tile,
-                        &q,
-                        &k,
-                        &v,
-                        &mut out,
-                        dims,
-                        AttentionLayout::dense(dims),
-                        scale as f32,
-                        Precision::F32,
-                    )
-                });
-                let err = out
-                    .iter()
-                    .zip(&want)
-                    .map(|(&a, &b)| (a as f64 - b).abs())
-                    .fold(0f64, f64::max);
+                let err = pool.install(|| f32_error(tile, (&q, &k, &v), dims, scale, &want));
                 assert!(
                     err < 2e-5,
                     "{tile:?}, {threads} threads: max abs err {err:e}"
