@@ -456,10 +456,17 @@ mod tests {
     use candle_core::Device;
     use sam2_testkit::max_abs_diff;
 
+    /// Few and many channels (vectors with a short last one); images smaller than the
+    /// kernel's reach.
     #[test]
     fn matches_candle_grouped_conv() {
+        for (b, c, h, w, k) in [(2, 5, 9, 11, 7), (1, 136, 6, 5, 7), (1, 64, 4, 9, 3)] {
+            matches_candle_grouped_conv_at(b, c, h, w, k);
+        }
+    }
+
+    fn matches_candle_grouped_conv_at(b: usize, c: usize, h: usize, w: usize, k: usize) {
         let dev = Device::Cpu;
-        let (b, c, h, w, k) = (2, 5, 9, 11, 7);
         let conv = DepthwiseConv2d::new(c, k, sam2_testkit::seeded_var_builder(3, &dev)).unwrap();
         let x = sam2_testkit::seeded_input(4, "x", &[b, c, h, w], &dev).unwrap();
         let want = x
