@@ -324,18 +324,17 @@ fn attention_with(
         let per_group = 2 * nq * nk * (d + dv);
         let per_task = (SMALL_TASK_FLOPS / per_group.max(1))
             .clamp(1, groups.div_ceil(4 * rayon::current_num_threads()));
-        (0..groups.div_ceil(per_task))
-            .into_par_iter()
-            .for_each_init(
-                || (Scratch::default(), PackedKeys::default()),
-                |(scratch, packed), t| {
-                    for g in t * per_task..groups.min((t + 1) * per_task) {
-                        pack_group(g, packed);
-                        // one query block per group: task `g`
-                        run_task(g, std::slice::from_ref(packed), g, scratch);
-                    }
-                },
-            );
+        super::for_each_task(
+            groups.div_ceil(per_task),
+            true,
+            |t, (scratch, packed): &mut (Scratch, PackedKeys)| {
+                for g in t * per_task..groups.min((t + 1) * per_task) {
+                    pack_group(g, packed);
+                    // one query block per group: task `g`
+                    run_task(g, std::slice::from_ref(packed), g, scratch);
+                }
+            },
+        );
         return;
     }
     let group = |g: usize| {
@@ -349,11 +348,9 @@ fn attention_with(
         vec![group(0)]
     };
     // one task per (group, query block); the last block of a group may be short
-    (0..groups * nq.div_ceil(Q_BLOCK))
-        .into_par_iter()
-        .for_each_init(Scratch::default, |scratch, t| {
-            run_task(t, &packed, 0, scratch)
-        });
+    super::for_each_task(groups * nq.div_ceil(Q_BLOCK), true, |t, scratch| {
+        run_task(t, &packed, 0, scratch)
+    });
 }
 
 /// Where a task writes its output rows: `dv` values at `first + i · ld` for row `i`.

@@ -12,7 +12,7 @@
 
 use super::microkernel::Tile;
 use super::pointwise::{bias_act_rows, AfterBias};
-use super::{round_slice, SendPtr};
+use super::{for_each_task, round_slice, SendPtr};
 use crate::Precision;
 use rayon::prelude::*;
 
@@ -307,23 +307,6 @@ pub(crate) fn matmul_column_blocks(
         *data = packed.data;
     };
     for_each_task(n.div_ceil(block), m * n * k >= SERIAL_WORK, run);
-}
-
-/// `run(t, scratch)` for tasks `0..tasks`, on all threads when `parallel` (and there
-/// are several threads and tasks), each thread with a scratch of its own.
-fn for_each_task<S: Default + Send>(
-    tasks: usize,
-    parallel: bool,
-    run: impl Fn(usize, &mut S) + Sync,
-) {
-    if !parallel || tasks <= 1 || rayon::current_num_threads() <= 1 {
-        let mut scratch = S::default();
-        (0..tasks).for_each(|t| run(t, &mut scratch));
-    } else {
-        (0..tasks)
-            .into_par_iter()
-            .for_each_init(S::default, |scratch, t| run(t, scratch));
-    }
 }
 
 /// Rows per task of [`mlp2`]: a whole number of micro-tile rows of every tile family

@@ -70,7 +70,6 @@ pub(crate) trait PlainNumber: Copy {}
 impl PlainNumber for f32 {}
 impl PlainNumber for u16 {}
 
-/// The native bf16 kernel of this CPU, if any (AMX, AVX512-BF16).
 /// A raw pointer that may cross threads, for kernels whose tasks write disjoint
 /// (but interleaved) parts of one output.
 #[derive(Clone, Copy)]
@@ -83,6 +82,24 @@ unsafe impl Sync for SendPtr {}
 impl SendPtr {
     pub(crate) fn get(self) -> *mut f32 {
         self.0
+    }
+}
+
+/// `run(t, scratch)` for tasks `0..tasks`, on all threads when `parallel` (and there
+/// are several threads and tasks), each thread with a scratch of its own.
+pub(crate) fn for_each_task<S: Default + Send>(
+    tasks: usize,
+    parallel: bool,
+    run: impl Fn(usize, &mut S) + Sync,
+) {
+    use rayon::prelude::*;
+    if !parallel || tasks <= 1 || rayon::current_num_threads() <= 1 {
+        let mut scratch = S::default();
+        (0..tasks).for_each(|t| run(t, &mut scratch));
+    } else {
+        (0..tasks)
+            .into_par_iter()
+            .for_each_init(S::default, |scratch, t| run(t, scratch));
     }
 }
 
