@@ -11,7 +11,6 @@
 //! to a task instead, each packed by the task that runs it.
 
 use super::dense_f32;
-use super::gemm::KC;
 use super::microkernel::Tile;
 use super::round_slice;
 use super::softmax::exp_nonpositive;
@@ -467,8 +466,9 @@ unsafe fn query_block(
             // every lane of a panel is computed (past `rows` the queries are zero), so
             // that no lane holds stale values
             let ncols = nr;
-            for kb in (0..d).step_by(KC) {
-                let kc = KC.min(d - kb);
+            let qk_step = tile.k_step(d);
+            for kb in (0..d).step_by(qk_step) {
+                let kc = qk_step.min(d - kb);
                 let panel = s.queries[(p * d + kb) * nr..].as_ptr();
                 for t in 0..key_tiles {
                     let kt = j / mr + t;
@@ -506,8 +506,9 @@ unsafe fn query_block(
             }
             // outᵀ [dv, queries] += vᵀ[:, j..j + kl] · sᵀ
             let value_tiles = dv.div_ceil(mr);
-            for kb in (0..kl).step_by(KC) {
-                let kc = KC.min(kl - kb);
+            let pv_step = tile.k_step(kl);
+            for kb in (0..kl).step_by(pv_step) {
+                let kc = pv_step.min(kl - kb);
                 let panel = sp[kb * nr..].as_ptr();
                 for u in 0..value_tiles {
                     let chans = mr.min(dv - u * mr);

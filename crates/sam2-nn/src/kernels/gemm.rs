@@ -4,7 +4,8 @@
 //! `b` is packed once per product into panels of the microkernel's width
 //! ([`super::microkernel`]); the output is cut into blocks of whole micro-tile rows
 //! (and, when the rows are few, of columns), one rayon task each. Each task walks
-//! `k` in passes of [`KC`] so that its `MR × KC` slice of `a` stays in L1.
+//! `k` in passes of equal depth, at most [`Tile::kc`], so that the panel of `b` the
+//! task's tiles of `a` run against stays in L1.
 //!
 //! candle's CPU matmul (the `gemm` crate with its own threading) reaches a third to a
 //! half of the machine's FMA rate on SAM 2's tall and thin shapes (65,536 × 96 ·
@@ -80,12 +81,11 @@ impl Epilogue<'_> {
 /// Work (multiply-adds) below which a product runs on the calling thread.
 const SERIAL_WORK: usize = 1 << 20;
 
-/// Depth of one pass over `k`: a panel's `KC × NR` block of `b` (16 KB on AVX-512)
-/// stays in L1 while every row tile of the task's rows runs against it.
-pub(crate) const KC: usize = 128;
-/// Columns of `b` one task's pass covers: `KC × NC` floats (384 KB) stay in L2.
-const NC: usize = 768;
-/// Rows of `a` one pass covers: `MC × KC` floats (48 KB) stay in L2.
+/// Floats of `b` one task's pass over `k` covers (384 KB): they stay in L2 while the
+/// task's rows run against them.
+const PASS_FLOATS: usize = 96 << 10;
+/// Rows of `a` one pass covers: `MC × kc` floats (48 KB on AVX-512, 96 on AVX2) stay
+/// in L2.
 const MC: usize = 96;
 
 /// `b` packed into panels of `nr` columns: `panels[p][k][j] = b(k, p·nr + j)`,
@@ -263,7 +263,7 @@ pub(crate) fn matmul_column_blocks(
     let out_ptr = SendPtr(out.as_mut_ptr());
     let (a, nr) = (&a[..m * k], tile.nr());
     let round = precision == Precision::Bf16;
-    let block = (COLUMN_BLOCK_FLOATS / k).clamp(nr, NC) / nr * nr;
+    let block = (COLUMN_BLOCK_FLOATS / k).clamp(nr, PASS_FLOATS / tile.kc()) / nr * nr;
     let run = |bi: usize, (data, line): &mut (Vec<f32>, Vec<f32>)| {
         let c0 = bi * block;
         let cols = block.min(n - c0);
@@ -526,11 +526,13 @@ unsafe fn run_block(
 ) {
     let (mr, nr) = (tile.mr(), tile.nr());
     debug_assert_eq!(c0 % nr, 0);
-    let mut tiles = vec![0f32; MC.next_multiple_of(mr) * KC];
-    for nb in (c0..c0 + cols).step_by(NC) {
-        let nb_end = (nb + NC).min(c0 + cols);
-        for kb in (0..k).step_by(KC) {
-            let kc = KC.min(k - kb);
+    let step = tile.k_step(k);
+    let nc = (PASS_FLOATS / tile.kc()).next_multiple_of(nr);
+    let mut tiles = vec![0f32; MC.next_multiple_of(mr) * step];
+    for nb in (c0..c0 + cols).step_by(nc) {
+        let nb_end = (nb + nc).min(c0 + cols);
+        for kb in (0..k).step_by(step) {
+            let kc = step.min(k - kb);
             for mb in (r0..r0 + rows).step_by(MC) {
                 let mb_end = (mb + MC).min(r0 + rows);
                 let starts = (mb..mb_end).step_by(mr);

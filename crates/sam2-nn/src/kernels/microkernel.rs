@@ -12,6 +12,10 @@
 
 use super::cpu::{cpu_level, CpuLevel};
 
+/// Floats of `b` in one panel's pass over `k` (16 KB): it stays in L1 with the tile of
+/// `a` it runs against.
+const PANEL_FLOATS: usize = 4096;
+
 /// The microkernel family this process uses (a function of [`cpu_level`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Tile {
@@ -59,6 +63,19 @@ impl Tile {
             Tile::Avx2 => 16,
             Tile::Portable => 8,
         }
+    }
+
+    /// The deepest pass over `k` a product makes: a panel's `kc × nr()` block (16 KB)
+    /// stays in L1 while the row tiles run against it.
+    pub(crate) fn kc(self) -> usize {
+        PANEL_FLOATS / self.nr()
+    }
+
+    /// The depth of each pass of a product over `k` (`k ≥ 1`): as few passes as
+    /// [`Self::kc`] allows, of equal depth, so that no pass is a short remainder
+    /// (whose loads and stores of the output would cost as much as a full pass's).
+    pub(crate) fn k_step(self, k: usize) -> usize {
+        k.div_ceil(k.div_ceil(self.kc()).max(1)).max(1)
     }
 
     /// Packs rows `0..rows` (`rows ≤ mr()`), columns `k0..k0 + kc` of the row-major `a`
@@ -351,6 +368,28 @@ unsafe fn portable(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The passes over `k` are as few as the deepest pass allows and differ in depth
+    /// by less than one step per pass (no short remainder).
+    #[test]
+    fn passes_over_k_are_few_and_even() {
+        for tile in [Tile::Avx512, Tile::Avx2, Tile::Portable] {
+            assert_eq!(tile.kc() * tile.nr(), PANEL_FLOATS);
+            for k in 1..3000 {
+                let step = tile.k_step(k);
+                let passes = k.div_ceil(step);
+                assert!(step <= tile.kc(), "{tile:?} k {k}: step {step}");
+                assert_eq!(passes, k.div_ceil(tile.kc()), "{tile:?} k {k}");
+                let last = k - (passes - 1) * step;
+                assert!(
+                    last + passes > step,
+                    "{tile:?} k {k}: last pass {last} of {step}"
+                );
+            }
+        }
+        assert_eq!(Tile::Avx2.k_step(576), 192);
+        assert_eq!(Tile::Avx512.k_step(144), 72);
+    }
 
     /// Every family packs every tile shape (full, partial, empty; steps not a multiple
     /// of 8; an offset into the rows) as the definition says.
