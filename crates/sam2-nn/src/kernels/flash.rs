@@ -223,10 +223,17 @@ impl PackedKeys {
         let pack_values = |(t, dst): (usize, &mut [f32])| {
             let c0 = t * mr;
             let cols = mr.min(dv - c0);
-            for (j, step) in dst.chunks_exact_mut(mr).enumerate() {
-                // an element loop: a copy call per few values costs more than the copy
-                for (d, &x) in step[..cols].iter_mut().zip(&v[j * v_ld + c0..][..cols]) {
-                    *d = x;
+            // copies of a width known to the compiler: a copy call per few values costs
+            // more than the copy, an element loop a load and a store per value
+            match (cols, mr) {
+                (6, 6) => copy_steps::<6>(dst, &v[c0..], v_ld),
+                (12, 12) => copy_steps::<12>(dst, &v[c0..], v_ld),
+                _ => {
+                    for (j, step) in dst.chunks_exact_mut(mr).enumerate() {
+                        for (d, &x) in step[..cols].iter_mut().zip(&v[j * v_ld + c0..][..cols]) {
+                            *d = x;
+                        }
+                    }
                 }
             }
             if round {
@@ -243,6 +250,14 @@ impl PackedKeys {
             keys.chunks_mut(d * mr).enumerate().for_each(pack_keys);
             values.chunks_mut(nk * mr).enumerate().for_each(pack_values);
         }
+    }
+}
+
+/// `dst[j][..N] = src[j · ld..][..N]` for every whole step of `N` values of `dst`.
+fn copy_steps<const N: usize>(dst: &mut [f32], src: &[f32], ld: usize) {
+    let (steps, _) = dst.as_chunks_mut::<N>();
+    for (j, step) in steps.iter_mut().enumerate() {
+        *step = src[j * ld..][..N].try_into().expect("N values");
     }
 }
 
@@ -531,14 +546,84 @@ unsafe fn query_block(
         }
         j += kl;
     }
-    for i in 0..rows {
+    match tile {
+        // SAFETY: these tiles run only where the CPU has AVX2; their panels are whole
+        // vectors; the rows are this task's (caller).
+        #[cfg(target_arch = "x86_64")]
+        Tile::Avx2 | Tile::Avx512 => unsafe { write_rows_avx2(&s.acc, &s.sum, nr, dv, rows, out) },
+        // SAFETY: as above.
+        _ => unsafe { write_rows(&s.acc, &s.sum, nr, dv, rows, out) },
+    }
+}
+
+/// Rows `0..rows` of the output from the panels `acc [panel][dv][nr]` (`outᵀ`), each
+/// divided by its softmax sum.
+///
+/// # Safety
+/// The rows of `out` must be this task's; `acc` and `sum` must cover their panels.
+unsafe fn write_rows(acc: &[f32], sum: &[f32], nr: usize, dv: usize, rows: usize, out: RowsOut) {
+    for (i, &total) in sum.iter().enumerate().take(rows) {
         // SAFETY: row `i` is this task's (caller).
         let o = unsafe { out.row(i, dv) };
         let (p, lane) = (i / nr, i % nr);
-        let inv = 1.0 / s.sum[i];
-        let acc = &s.acc[p * dv * nr..(p + 1) * dv * nr];
+        let inv = 1.0 / total;
+        let acc = &acc[p * dv * nr..(p + 1) * dv * nr];
         for (c, x) in o.iter_mut().enumerate() {
             *x = acc[c * nr + lane] * inv;
+        }
+    }
+}
+
+/// [`write_rows`] for rows `0..rows` in blocks of 8 rows × 8 channels transposed in
+/// registers (the same values).
+///
+/// # Safety
+/// As [`write_rows`]; the CPU must have AVX2 and `nr` be a multiple of 8.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn write_rows_avx2(
+    acc: &[f32],
+    sum: &[f32],
+    nr: usize,
+    dv: usize,
+    rows: usize,
+    out: RowsOut,
+) {
+    use super::transpose::transpose_8x8;
+    use std::arch::x86_64::*;
+    assert!(nr.is_multiple_of(8) && sum.len() >= rows.next_multiple_of(8));
+    let whole = dv / 8 * 8;
+    for i0 in (0..rows).step_by(8) {
+        let n = 8.min(rows - i0);
+        // the 8 rows are lanes `lane0..lane0 + 8` of one panel
+        let (p, lane0) = (i0 / nr, i0 % nr);
+        let panel = &acc[p * dv * nr..(p + 1) * dv * nr];
+        let inv: [f32; 8] = std::array::from_fn(|t| 1.0 / sum[i0 + t]);
+        for c0 in (0..whole).step_by(8) {
+            let src: [__m256; 8] = std::array::from_fn(|j| {
+                let at = &panel[(c0 + j) * nr + lane0..][..8];
+                // SAFETY: `at` holds 8 values.
+                unsafe { _mm256_loadu_ps(at.as_ptr()) }
+            });
+            for (t, row) in transpose_8x8(src).into_iter().take(n).enumerate() {
+                // SAFETY: row `i0 + t < rows` is this task's (caller), `c0 + 8 ≤ dv`.
+                unsafe {
+                    let o = out.row(i0 + t, dv);
+                    _mm256_storeu_ps(
+                        o[c0..].as_mut_ptr(),
+                        _mm256_mul_ps(row, _mm256_set1_ps(inv[t])),
+                    );
+                }
+            }
+        }
+        if whole < dv {
+            for (t, &inv) in inv.iter().enumerate().take(n) {
+                // SAFETY: as above.
+                let o = unsafe { out.row(i0 + t, dv) };
+                for (c, x) in o.iter_mut().enumerate().skip(whole) {
+                    *x = panel[c * nr + lane0 + t] * inv;
+                }
+            }
         }
     }
 }
@@ -945,9 +1030,10 @@ pub(crate) mod tests {
     /// enough that the running maximum moves between key blocks.
     #[test]
     fn matches_plain_softmax_attention() {
-        // narrow heads; a head wider than several passes over `k` (600 > 4 · 128) and values
-        // spanning several panels with a partial one
-        for (head_dim, value_dim) in [(24, 8), (600, 40)] {
+        // narrow heads; a head wider than several passes over `k` (600 > 2 · 256, AVX2's
+        // deepest) and values spanning several panels with a partial one; values short
+        // of a tile and of a vector
+        for (head_dim, value_dim) in [(24, 8), (600, 40), (40, 13)] {
             matches_plain_softmax_attention_at(head_dim, value_dim);
         }
     }

@@ -206,6 +206,52 @@ fn pack<const MR: usize>(
 /// `a` must hold `MR` rows of `kc` elements at stride `lda`, `dst` `kc · MR`.
 #[inline(always)]
 unsafe fn pack_full<const MR: usize>(a: *const f32, lda: usize, kc: usize, dst: *mut f32) {
+    #[cfg(target_arch = "x86_64")]
+    if cpu_level() >= CpuLevel::Avx2 {
+        // SAFETY: the caller's extents; the CPU has AVX2.
+        return unsafe { pack_full_avx2::<MR>(a, lda, kc, dst) };
+    }
+    // SAFETY: the caller's extents.
+    unsafe { pack_full_scalar::<MR>(a, lda, kc, dst) }
+}
+
+/// [`pack_full`] eight steps at a time: blocks of 8 rows × 8 steps transposed in
+/// registers. From L1 (`pack_rate` below, Zen 3) 3-4x faster than the scalar loop
+/// for 8 rows and more (the attention's query panels, AVX-512's tiles), 2x for 4,
+/// as fast for AVX2's 6.
+///
+/// # Safety
+/// As [`pack_full`]; the CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn pack_full_avx2<const MR: usize>(a: *const f32, lda: usize, kc: usize, dst: *mut f32) {
+    use super::transpose::{store_lanes, transpose_8x8};
+    use std::arch::x86_64::_mm256_loadu_ps;
+    let whole = kc / 8 * 8;
+    // SAFETY (whole body): rows `r0..r0 + rows` and steps `< kc` are in `a`, steps
+    // `< kc` of `dst` hold `MR` values (caller).
+    unsafe {
+        for r0 in (0..MR).step_by(8) {
+            let rows = (MR - r0).min(8);
+            // the lanes past the tile's rows repeat its last row and are not stored
+            let src: [*const f32; 8] = std::array::from_fn(|i| a.add((r0 + i.min(rows - 1)) * lda));
+            for k0 in (0..whole).step_by(8) {
+                let steps = transpose_8x8(src.map(|row| _mm256_loadu_ps(row.add(k0))));
+                for (j, step) in steps.into_iter().enumerate() {
+                    store_lanes(dst.add((k0 + j) * MR + r0), step, rows);
+                }
+            }
+        }
+        pack_full_scalar::<MR>(a.add(whole), lda, kc - whole, dst.add(whole * MR));
+    }
+}
+
+/// [`pack_full`] one value at a time.
+///
+/// # Safety
+/// As [`pack_full`].
+#[inline(always)]
+unsafe fn pack_full_scalar<const MR: usize>(a: *const f32, lda: usize, kc: usize, dst: *mut f32) {
     let mut rows = [a; MR];
     for (r, p) in rows.iter_mut().enumerate() {
         // SAFETY: row `r` is in bounds (caller).
@@ -427,6 +473,82 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// [`pack_full`]'s two ways, the vector one where the CPU has it.
+    type PackFull = unsafe fn(*const f32, usize, usize, *mut f32);
+    fn full_pack_paths<const MR: usize>() -> Vec<(&'static str, PackFull)> {
+        let scalar: (&str, PackFull) = ("scalar", pack_full_scalar::<MR>);
+        #[cfg(target_arch = "x86_64")]
+        if cpu_level() >= CpuLevel::Avx2 {
+            return vec![scalar, ("avx2", pack_full_avx2::<MR>)];
+        }
+        vec![scalar]
+    }
+
+    /// Full tiles of every width the families use, on the vector path where the CPU
+    /// has it and on the scalar one, step counts around multiples of 8.
+    #[test]
+    fn full_tiles_pack_on_both_paths() {
+        fn check<const MR: usize>() {
+            let lda = 75;
+            let a: Vec<f32> = (0..MR * lda).map(|i| i as f32 * 0.25 - 3.0).collect();
+            for (k0, kc) in [(0, 64), (3, 17), (0, 8), (10, 7), (0, 1), (1, 72)] {
+                for (name, pack) in full_pack_paths::<MR>() {
+                    let mut dst = vec![f32::NAN; kc * MR + 5];
+                    // SAFETY: `a` holds MR rows of k0 + kc values at lda, `dst` kc · MR;
+                    // the AVX2 path only where the CPU has it.
+                    unsafe { pack(a[k0..].as_ptr(), lda, kc, dst.as_mut_ptr()) };
+                    for k in 0..kc {
+                        for r in 0..MR {
+                            assert_eq!(
+                                dst[k * MR + r],
+                                a[r * lda + k0 + k],
+                                "{name} {MR} rows, {kc} steps from {k0}: step {k} row {r}"
+                            );
+                        }
+                    }
+                    assert!(
+                        dst[kc * MR..].iter().all(|v| v.is_nan()),
+                        "{name} {MR}: past the tile"
+                    );
+                }
+            }
+        }
+        check::<4>();
+        check::<6>();
+        check::<8>();
+        check::<12>();
+        check::<16>();
+        check::<32>();
+    }
+
+    /// Single-thread time of packing one full tile of every width, on both paths, from
+    /// L1: `cargo test --release -p sam2-nn pack_rate -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn pack_rate() {
+        fn run<const MR: usize>() {
+            let (lda, kc, reps) = (288, 96, 200_000);
+            let a = vec![1.0f32; MR * lda];
+            let mut dst = vec![0f32; MR * kc];
+            for (name, pack) in full_pack_paths::<MR>() {
+                let t = std::time::Instant::now();
+                for _ in 0..reps {
+                    // SAFETY: the buffers cover the tile; AVX2 only where the CPU has it.
+                    unsafe { pack(a.as_ptr(), lda, kc, dst.as_mut_ptr()) };
+                    std::hint::black_box(&mut dst);
+                }
+                let ns = t.elapsed().as_secs_f64() * 1e9 / reps as f64;
+                println!("{MR} rows x {kc} steps, {name}: {ns:.1} ns per tile");
+            }
+        }
+        run::<4>();
+        run::<6>();
+        run::<8>();
+        run::<12>();
+        run::<16>();
+        run::<32>();
     }
 
     /// Single-thread throughput of a full tile on L1-resident data:

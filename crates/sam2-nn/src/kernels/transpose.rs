@@ -73,9 +73,116 @@ pub fn pixel_shuffle_2x2(y: &[f32], (b, o, h, w): (usize, usize, usize, usize)) 
     out
 }
 
+/// An 8 × 8 block of f32 transposed in registers: `rows[i]` holds row `i`, vector `j`
+/// of the result column `j` (`rows[0][j], …, rows[7][j]`). The tile packing and the
+/// attention's output share it.
+///
+/// # Safety
+/// The CPU must have AVX.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+#[inline]
+pub(crate) fn transpose_8x8(
+    rows: [std::arch::x86_64::__m256; 8],
+) -> [std::arch::x86_64::__m256; 8] {
+    use std::arch::x86_64::*;
+    let [r0, r1, r2, r3, r4, r5, r6, r7] = rows;
+    // pairs of rows interleaved: (r0[0], r1[0], r0[1], r1[1]) per 128-bit half
+    let (t0, t1) = (_mm256_unpacklo_ps(r0, r1), _mm256_unpackhi_ps(r0, r1));
+    let (t2, t3) = (_mm256_unpacklo_ps(r2, r3), _mm256_unpackhi_ps(r2, r3));
+    let (t4, t5) = (_mm256_unpacklo_ps(r4, r5), _mm256_unpackhi_ps(r4, r5));
+    let (t6, t7) = (_mm256_unpacklo_ps(r6, r7), _mm256_unpackhi_ps(r6, r7));
+    // four rows' values of one column per 128-bit half
+    let (u0, u1) = (
+        _mm256_shuffle_ps::<0x44>(t0, t2),
+        _mm256_shuffle_ps::<0xEE>(t0, t2),
+    );
+    let (u2, u3) = (
+        _mm256_shuffle_ps::<0x44>(t1, t3),
+        _mm256_shuffle_ps::<0xEE>(t1, t3),
+    );
+    let (u4, u5) = (
+        _mm256_shuffle_ps::<0x44>(t4, t6),
+        _mm256_shuffle_ps::<0xEE>(t4, t6),
+    );
+    let (u6, u7) = (
+        _mm256_shuffle_ps::<0x44>(t5, t7),
+        _mm256_shuffle_ps::<0xEE>(t5, t7),
+    );
+    // the low halves hold columns 0-3, the high halves 4-7
+    [
+        _mm256_permute2f128_ps::<0x20>(u0, u4),
+        _mm256_permute2f128_ps::<0x20>(u1, u5),
+        _mm256_permute2f128_ps::<0x20>(u2, u6),
+        _mm256_permute2f128_ps::<0x20>(u3, u7),
+        _mm256_permute2f128_ps::<0x31>(u0, u4),
+        _mm256_permute2f128_ps::<0x31>(u1, u5),
+        _mm256_permute2f128_ps::<0x31>(u2, u6),
+        _mm256_permute2f128_ps::<0x31>(u3, u7),
+    ]
+}
+
+/// Stores lanes `0..n` of `v` at `dst` (`n ≤ 8`), nothing past them.
+///
+/// # Safety
+/// The CPU must have AVX; `dst` must be valid for `n` writes.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+#[inline]
+pub(crate) unsafe fn store_lanes(dst: *mut f32, v: std::arch::x86_64::__m256, n: usize) {
+    use std::arch::x86_64::*;
+    // SAFETY: `dst` covers `n` values (caller); each arm writes exactly `n`.
+    unsafe {
+        match n {
+            8 => _mm256_storeu_ps(dst, v),
+            6 => {
+                _mm_storeu_ps(dst, _mm256_castps256_ps128(v));
+                let high = _mm_castps_pd(_mm256_extractf128_ps::<1>(v));
+                _mm_store_sd(dst.add(4).cast::<f64>(), high);
+            }
+            4 => _mm_storeu_ps(dst, _mm256_castps256_ps128(v)),
+            _ => {
+                let mut lanes = [0f32; 8];
+                _mm256_storeu_ps(lanes.as_mut_ptr(), v);
+                std::ptr::copy_nonoverlapping(lanes.as_ptr(), dst, n.min(8));
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn transposes_and_stores_blocks_in_registers() {
+        use std::arch::x86_64::*;
+        if !std::is_x86_feature_detected!("avx") {
+            return;
+        }
+        let block: Vec<f32> = (0..64).map(|i| i as f32).collect();
+        // SAFETY: AVX checked; every load and store is inside its 64- or 8-value buffer.
+        unsafe {
+            let rows = std::array::from_fn(|i| _mm256_loadu_ps(block[8 * i..].as_ptr()));
+            let cols = transpose_8x8(rows);
+            for (j, col) in cols.iter().enumerate() {
+                let mut got = [0f32; 8];
+                _mm256_storeu_ps(got.as_mut_ptr(), *col);
+                let want: [f32; 8] = std::array::from_fn(|i| block[8 * i + j]);
+                assert_eq!(got, want, "column {j}");
+            }
+            for n in 0..=8 {
+                let mut dst = [f32::NAN; 9];
+                store_lanes(dst.as_mut_ptr(), rows[1], n);
+                assert_eq!(&dst[..n], &block[8..8 + n], "{n} lanes");
+                assert!(
+                    dst[n..].iter().all(|v| v.is_nan()),
+                    "{n} lanes: wrote past them"
+                );
+            }
+        }
+    }
 
     #[test]
     fn pixel_shuffle_places_each_tap() {
