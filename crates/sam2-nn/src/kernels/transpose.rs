@@ -1,6 +1,7 @@
 //! Batched 2-D transposes of f32 data on all threads (channels-first ↔ channels-last
 //! copies: `[B, C, H·W] ↔ [B, H·W, C]`), in square tiles so that both sides are read
-//! and written a cache line at a time.
+//! and written a cache line at a time; and the 8 × 8 register transpose the tile
+//! packing and the attention's output use.
 
 use rayon::prelude::*;
 
