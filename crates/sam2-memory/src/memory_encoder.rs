@@ -93,7 +93,7 @@ impl MaskDownSampler {
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut x = x.clone();
         for (conv, norm) in &self.stages {
-            x = norm.forward_act(&conv.forward(&x)?, Activation::Gelu)?;
+            x = Activation::Gelu.apply_owned(norm.forward(&conv.forward(&x)?)?)?;
         }
         Ok(self.proj.forward(&x)?)
     }

@@ -150,13 +150,6 @@ fn convolutions_agree_on_both_paths() {
     both_paths("layer norm 2d", Precision::F32, F32_TOL, || {
         ln.forward(&x).unwrap()
     });
-    both_paths("layer norm 2d + gelu", Precision::F32, F32_TOL, || {
-        ln.forward_act(&x, Activation::Gelu).unwrap()
-    });
-    // in one pass the values of the two apart
-    let fused = ln.forward_act(&x, Activation::Gelu).unwrap();
-    let apart = Activation::Gelu.apply(&ln.forward(&x).unwrap()).unwrap();
-    assert_eq!(max_abs_diff(&fused, &apart), 0.0, "norm + gelu fused");
     // Hiera's first stage width and one short of a vector, off-centre values
     for c in [96, 15] {
         let ln = sam2_nn::layer_norm(c, 1e-6, seeded_var_builder(9, &dev)).unwrap();

@@ -4,7 +4,6 @@
 //! as the outer loop); and over the last dimension (`nn.LayerNorm`), row by row with
 //! the sums vectorized along the row.
 
-use super::pointwise::{bias_act_rows, AfterBias};
 use super::SendPtr;
 use rayon::prelude::*;
 
@@ -19,22 +18,10 @@ const POSITIONS: usize = 512;
 /// If a slice length does not match the shapes.
 pub fn layer_norm_channels_first(
     x: &[f32],
-    shape: (usize, usize, usize),
+    (batch, c, p): (usize, usize, usize),
     weight: &[f32],
     bias: &[f32],
     eps: f32,
-    out: &mut [f32],
-) {
-    layer_norm_channels_first_act(x, shape, (weight, bias), eps, AfterBias::Identity, out)
-}
-
-/// [`layer_norm_channels_first`], then `act` on every output value, in the same pass.
-pub(crate) fn layer_norm_channels_first_act(
-    x: &[f32],
-    (batch, c, p): (usize, usize, usize),
-    (weight, bias): (&[f32], &[f32]),
-    eps: f32,
-    act: AfterBias,
     out: &mut [f32],
 ) {
     assert_eq!(x.len(), batch * c * p, "layer norm input length");
@@ -59,10 +46,12 @@ pub(crate) fn layer_norm_channels_first_act(
             norm_columns(
                 x.as_ptr().add(base),
                 out.get().add(base),
-                (p, c, n),
-                (weight, bias),
+                p,
+                c,
+                n,
+                weight,
+                bias,
                 eps,
-                act,
             )
         };
     });
@@ -73,13 +62,16 @@ pub(crate) fn layer_norm_channels_first_act(
 /// # Safety
 /// `src` and `dst` must cover `c` rows of `n` elements at stride `stride`, and no other
 /// thread may write those elements of `dst` meanwhile.
+#[allow(clippy::too_many_arguments)]
 unsafe fn norm_columns(
     src: *const f32,
     dst: *mut f32,
-    (stride, c, n): (usize, usize, usize),
-    (weight, bias): (&[f32], &[f32]),
+    stride: usize,
+    c: usize,
+    n: usize,
+    weight: &[f32],
+    bias: &[f32],
     eps: f32,
-    act: AfterBias,
 ) {
     // SAFETY: the caller's extents.
     let rows = (0..c).map(|ch| unsafe { std::slice::from_raw_parts(src.add(ch * stride), n) });
@@ -89,11 +81,6 @@ unsafe fn norm_columns(
         .map(|ch| unsafe { std::slice::from_raw_parts_mut(dst.add(ch * stride), n) })
         .collect();
     norm_rows(&src_rows, &mut dst_rows, weight, bias, eps);
-    if act != AfterBias::Identity {
-        for row in dst_rows {
-            bias_act_rows(row, None, act);
-        }
-    }
 }
 
 crate::multiversion! {
