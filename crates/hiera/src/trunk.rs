@@ -10,9 +10,9 @@ use crate::error::{HieraError, Result};
 use crate::interpolate::interpolate_bicubic;
 use crate::window::{window_partition, window_unpartition_pieces};
 use candle_core::{DType, Device, Module, Tensor};
-use candle_nn::{Linear, VarBuilder};
+use candle_nn::{LayerNorm, Linear, VarBuilder};
 use sam2_nn::kernels::{dense_f32, max_pool_nhwc, max_pool_nhwc_strided};
-use sam2_nn::{add, attention_heads, linear, Activation, LayerNorm, Mlp, MlpConfig};
+use sam2_nn::{add, attention_heads, linear, Activation, Mlp, MlpConfig};
 use std::collections::HashMap;
 use std::sync::Mutex;
 
@@ -198,7 +198,7 @@ impl MultiScaleBlock {
         };
         Ok(Self {
             spec,
-            norm1: sam2_nn::layer_norm(spec.dim, NORM_EPS, vb.pp("norm1"))?,
+            norm1: candle_nn::layer_norm(spec.dim, NORM_EPS, vb.pp("norm1"))?,
             attn: MultiScaleAttention::new(
                 spec.dim,
                 spec.dim_out,
@@ -206,7 +206,7 @@ impl MultiScaleBlock {
                 spec.q_stride,
                 vb.pp("attn"),
             )?,
-            norm2: sam2_nn::layer_norm(spec.dim_out, NORM_EPS, vb.pp("norm2"))?,
+            norm2: candle_nn::layer_norm(spec.dim_out, NORM_EPS, vb.pp("norm2"))?,
             mlp: Mlp::new(
                 &MlpConfig {
                     activation: Activation::Gelu,

@@ -3,10 +3,8 @@
 
 use crate::error::Result;
 use candle_core::{Module, Tensor};
-use candle_nn::VarBuilder;
-use sam2_nn::{
-    add, channels_last, layer_norm, Attention, AttentionConfig, LayerNorm, Mlp, MlpConfig,
-};
+use candle_nn::{LayerNorm, VarBuilder};
+use sam2_nn::{add, channels_last, layer_norm, Attention, AttentionConfig, Mlp, MlpConfig};
 
 /// The constructor arguments of `TwoWayTransformer`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -8,10 +8,8 @@
 use crate::config::{MemoryAttentionConfig, MemoryAttentionLayerConfig, RoPEAttentionConfig};
 use crate::error::{config_err, shape_err, value_err, Result};
 use candle_core::{Module, Tensor};
-use candle_nn::{Linear, VarBuilder};
-use sam2_nn::{
-    attention, layer_norm, mlp2, Activation, Attention, AttentionConfig, AxialRope, LayerNorm,
-};
+use candle_nn::{LayerNorm, Linear, VarBuilder};
+use sam2_nn::{attention, layer_norm, mlp2, Activation, Attention, AttentionConfig, AxialRope};
 
 /// `RoPEAttention`: multi-head attention (the decoder's [`Attention`], same keys
 /// `q_proj`, `k_proj`, `v_proj`, `out_proj`) with the 2-D axial rotary encoding

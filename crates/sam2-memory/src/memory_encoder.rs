@@ -8,9 +8,9 @@
 use crate::config::{FuserConfig, MaskDownSamplerConfig, MemoryEncoderConfig};
 use crate::error::{config_err, shape_err, Result};
 use candle_core::{Module, Tensor};
-use candle_nn::{Linear, VarBuilder};
+use candle_nn::{LayerNorm, Linear, VarBuilder};
 use sam2_nn::{
-    layer_norm, linear, Activation, Conv2d, Conv2dConfig, DepthwiseConv2d, LayerNorm, LayerNorm2d,
+    layer_norm, linear, Activation, Conv2d, Conv2dConfig, DepthwiseConv2d, LayerNorm2d,
     PositionEmbeddingSine,
 };
 

@@ -46,7 +46,7 @@ pub use conv::{Conv2d, Conv2dConfig, ConvTranspose2x2, DepthwiseConv2d};
 pub use error::{NnError, Result};
 pub use linalg::matmul;
 pub use mlp::{Mlp, MlpConfig};
-pub use norm::{layer_norm, LayerNorm, LayerNorm2d};
+pub use norm::{layer_norm, LayerNorm2d};
 pub use position_encoding::{
     get_1d_sine_pe, AxialRope, PositionEmbeddingRandom, PositionEmbeddingSine,
     PositionEmbeddingSineConfig,

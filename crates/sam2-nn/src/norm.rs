@@ -20,7 +20,14 @@ impl LayerNorm2d {
     pub fn new(channels: usize, vb: VarBuilder) -> Result<Self> {
         let weight = vb.get(channels, "weight")?;
         let bias = vb.get(channels, "bias")?;
-        let host = host_params(&weight, &bias)?;
+        let host = if weight.device().is_cpu() {
+            Some((
+                weight.to_dtype(DType::F32)?.to_vec1::<f32>()?,
+                bias.to_dtype(DType::F32)?.to_vec1::<f32>()?,
+            ))
+        } else {
+            None
+        };
         Ok(Self {
             weight,
             bias,
@@ -29,10 +36,9 @@ impl LayerNorm2d {
         })
     }
 
-    /// Channels-last `[B, H, W, C] -> [B, H, W, C]` (the last-dim norm of
-    /// [`LayerNorm`]).
+    /// Channels-last `[B, H, W, C] -> [B, H, W, C]` (the fused last-dim norm).
     pub fn forward_nhwc(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        last_dim_norm(x, &self.weight, &self.bias, self.host.as_ref(), self.eps)
+        candle_nn::ops::layer_norm(&x.contiguous()?, &self.weight, &self.bias, self.eps)
     }
 }
 
@@ -64,72 +70,15 @@ impl Module for LayerNorm2d {
     }
 }
 
-/// Channels-last layer norm on `[..., C]` (torch `nn.LayerNorm` with its affine
-/// weight and bias). On CPU (f32) a contiguous input runs the row kernel of
-/// [`crate::kernels::layer_norm_rows`]; otherwise candle's fused last-dim norm.
-#[derive(Debug, Clone)]
-pub struct LayerNorm {
-    weight: Tensor,
-    bias: Tensor,
-    eps: f32,
-    /// The weight and bias on the host, for the CPU kernel.
-    host: Option<(Vec<f32>, Vec<f32>)>,
-}
-
-impl Module for LayerNorm {
-    /// `[..., C] -> [..., C]`.
-    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        last_dim_norm(x, &self.weight, &self.bias, self.host.as_ref(), self.eps)
-    }
-}
-
-/// [`LayerNorm`] over `dim` channels (eps 1e-5 is torch's default, 1e-6 in Hiera).
-/// Keys `weight`, `bias`.
-pub fn layer_norm(dim: usize, eps: f64, vb: VarBuilder) -> Result<LayerNorm> {
-    let weight = vb.get(dim, "weight")?;
-    let bias = vb.get(dim, "bias")?;
-    let host = host_params(&weight, &bias)?;
-    Ok(LayerNorm {
-        weight,
-        bias,
-        eps: eps as f32,
-        host,
-    })
-}
-
-/// A norm's weight and bias as host f32 values where they live on the CPU.
-fn host_params(weight: &Tensor, bias: &Tensor) -> Result<Option<(Vec<f32>, Vec<f32>)>> {
-    if !weight.device().is_cpu() {
-        return Ok(None);
-    }
-    Ok(Some((
-        weight.to_dtype(DType::F32)?.to_vec1::<f32>()?,
-        bias.to_dtype(DType::F32)?.to_vec1::<f32>()?,
-    )))
-}
-
-/// The layer norm over the last dimension of `x`: the row kernel on the kernels' path,
-/// candle's fused op otherwise.
-fn last_dim_norm(
-    x: &Tensor,
-    weight: &Tensor,
-    bias: &Tensor,
-    host: Option<&(Vec<f32>, Vec<f32>)>,
-    eps: f32,
-) -> candle_core::Result<Tensor> {
-    let x = x.contiguous()?;
-    match host {
-        Some((w, b))
-            if crate::kernels::uses_kernels(&[&x]) && x.dims().last() == Some(&w.len()) =>
-        {
-            let mut out = crate::kernels::output_buffer(x.elem_count());
-            {
-                let (storage, layout) = x.storage_and_layout();
-                let data = crate::kernels::dense_f32(&storage, layout)?;
-                crate::kernels::layer_norm_rows(data, w, b, eps, &mut out);
-            }
-            Tensor::from_vec(out, x.dims(), x.device())
-        }
-        _ => candle_nn::ops::layer_norm(&x, weight, bias, eps),
-    }
+/// Channels-last layer norm on `[..., C]` (torch `nn.LayerNorm`; eps 1e-5 is its
+/// default, 1e-6 in Hiera). Keys `weight`, `bias`.
+pub fn layer_norm(dim: usize, eps: f64, vb: VarBuilder) -> Result<candle_nn::LayerNorm> {
+    Ok(candle_nn::layer_norm(
+        dim,
+        candle_nn::LayerNormConfig {
+            eps,
+            ..Default::default()
+        },
+        vb,
+    )?)
 }

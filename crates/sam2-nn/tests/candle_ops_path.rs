@@ -150,17 +150,6 @@ fn convolutions_agree_on_both_paths() {
     both_paths("layer norm 2d", Precision::F32, F32_TOL, || {
         ln.forward(&x).unwrap()
     });
-    // Hiera's first stage width and one short of a vector, off-centre values
-    for c in [96, 15] {
-        let ln = sam2_nn::layer_norm(c, 1e-6, seeded_var_builder(9, &dev)).unwrap();
-        let x = (input("ln rows", &[2, 7, c]) + 3.0).unwrap();
-        both_paths(
-            &format!("layer norm over {c}"),
-            Precision::F32,
-            F32_TOL,
-            || ln.forward(&x).unwrap(),
-        );
-    }
     for act in [Activation::Gelu, Activation::Relu] {
         let x = input("act", &[3, 1000]);
         both_paths(&format!("{act:?}"), Precision::F32, F32_TOL, || {

@@ -12,7 +12,6 @@
 //! | [`crate::Conv2d`] | im2col + blocked product | `conv2d` |
 //! | [`crate::DepthwiseConv2d`] | channels-last depthwise kernel (`depthwise.rs`) | grouped `conv2d` |
 //! | [`crate::LayerNorm2d`] | channels-first layer norm (`norm.rs`) | `candle_nn::ops::layer_norm` on a channels-last copy |
-//! | [`crate::LayerNorm`] | two-pass row norm (`norm.rs`) | `candle_nn::ops::layer_norm` |
 //! | [`crate::AxialRope`] | one-pass rotation on the host | `narrow` / `cat` / `broadcast_mul` |
 //! | Hiera's max pooling | channels-last pooling (`pool.rs`) | `max_pool2d` |
 //!

@@ -1,8 +1,6 @@
-//! Layer norms of f32 data: over the channels of channels-first data
-//! (`sam2_utils.LayerNorm2d`), without the two layout copies a channels-last norm
-//! needs (every pass runs along the contiguous positions, vectorized, with the channels
-//! as the outer loop); and over the last dimension (`nn.LayerNorm`), row by row with
-//! the sums vectorized along the row.
+//! Layer norm over the channels of channels-first f32 data (`sam2_utils.LayerNorm2d`),
+//! without the two layout copies a channels-last norm needs: every pass runs along
+//! the contiguous positions, vectorized, with the channels as the outer loop.
 
 use super::SendPtr;
 use rayon::prelude::*;
@@ -111,99 +109,9 @@ crate::multiversion! {
     }
 }
 
-/// Elements per task of [`layer_norm_rows`] (whole rows, at least one).
-const ROW_TASK_ELEMS: usize = 1 << 14;
-
-/// `out[r, c] = (x[r, c] − μ[r]) · (σ²[r] + eps)^−½ · weight[c] + bias[c]` for `x`,
-/// `out` `[R, C]` with `C = weight.len()`, `μ` and `σ²` the mean and (biased) variance
-/// of row `r`, computed in two passes: `nn.LayerNorm` over the last dimension, on all
-/// threads.
-///
-/// # Panics
-/// If a slice length does not match the shapes.
-pub fn layer_norm_rows(x: &[f32], weight: &[f32], bias: &[f32], eps: f32, out: &mut [f32]) {
-    let c = weight.len();
-    assert!(c > 0 && bias.len() == c, "layer norm weight/bias length");
-    assert!(
-        x.len() == out.len() && x.len().is_multiple_of(c),
-        "layer norm rows: {} values into {} for rows of {c}",
-        x.len(),
-        out.len()
-    );
-    let task = (ROW_TASK_ELEMS / c).max(1) * c;
-    let run = |(src, dst): (&[f32], &mut [f32])| {
-        for (row, o) in src.chunks_exact(c).zip(dst.chunks_exact_mut(c)) {
-            norm_row(row, o, weight, bias, eps);
-        }
-    };
-    if x.len() > task {
-        x.par_chunks(task)
-            .zip(out.par_chunks_mut(task))
-            .for_each(run);
-    } else {
-        run((x, out));
-    }
-}
-
-crate::multiversion! {
-    fn norm_row(x: &[f32], out: &mut [f32], weight: &[f32], bias: &[f32], eps: f32) {
-        let c = x.len() as f32;
-        let mean = lane_sum(x, |v| v) / c;
-        let var = lane_sum(x, |v| (v - mean) * (v - mean)) / c;
-        let rstd = 1.0 / (var + eps).sqrt();
-        for (((o, &v), &w), &b) in out.iter_mut().zip(x).zip(weight).zip(bias) {
-            *o = (v - mean) * rstd * w + b;
-        }
-    }
-}
-
-/// `Σ f(x[i])` in 16 interleaved partial sums (which the compiler keeps in vector
-/// registers; one running sum would be a chain of scalar additions).
-#[inline(always)]
-fn lane_sum(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
-    let (chunks, rest) = x.as_chunks::<16>();
-    let mut acc = [0f32; 16];
-    for chunk in chunks {
-        for (a, &v) in acc.iter_mut().zip(chunk) {
-            *a += f(v);
-        }
-    }
-    acc.iter().sum::<f32>() + rest.iter().map(|&v| f(v)).sum::<f32>()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn rows_match_a_two_pass_norm() {
-        for (rows, c) in [(3, 1), (5, 7), (70, 96), (4, 257), (600, 40)] {
-            // a large offset: a one-pass E[x²] − μ² variance would lose it
-            let x: Vec<f32> = (0..rows * c)
-                .map(|i| 1000.0 + ((i * 7919) % 211) as f32 / 17.0)
-                .collect();
-            let w: Vec<f32> = (0..c).map(|i| 0.5 + i as f32 / 10.0).collect();
-            let bias: Vec<f32> = (0..c).map(|i| i as f32 / 5.0 - 2.0).collect();
-            let mut out = vec![f32::NAN; x.len()];
-            layer_norm_rows(&x, &w, &bias, 1e-6, &mut out);
-            for (r, (row, got)) in x.chunks(c).zip(out.chunks(c)).enumerate() {
-                let v: Vec<f64> = row.iter().map(|&x| x as f64).collect();
-                let m = v.iter().sum::<f64>() / c as f64;
-                let var = v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / c as f64;
-                for (i, (&g, &x)) in got.iter().zip(&v).enumerate() {
-                    let normed = (x - m) / (var + 1e-6).sqrt();
-                    let want = normed * w[i] as f64 + bias[i] as f64;
-                    // the f32 mean of values near 1000 is good to about 1e-4 of the
-                    // spread; a one-pass variance would be off by about 1e-3
-                    let tol = 1e-4 * w[i].abs() as f64 * (1.0 + normed.abs()) + 1e-6;
-                    assert!(
-                        (g as f64 - want).abs() < tol,
-                        "{rows}x{c} row {r} col {i}: {g} vs {want}"
-                    );
-                }
-            }
-        }
-    }
 
     #[test]
     fn matches_a_two_pass_norm_per_position() {
