@@ -93,7 +93,7 @@ impl MaskDownSampler {
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut x = x.clone();
         for (conv, norm) in &self.stages {
-            x = Activation::Gelu.apply_owned(norm.forward(&conv.forward(&x)?)?)?;
+            x = norm.forward_act(&conv.forward(&x)?, Activation::Gelu)?;
         }
         Ok(self.proj.forward(&x)?)
     }

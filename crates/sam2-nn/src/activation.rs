@@ -21,7 +21,7 @@ pub enum Activation {
 }
 
 impl Activation {
-    fn after_bias(act: Option<Activation>) -> AfterBias {
+    pub(crate) fn after_bias(act: Option<Activation>) -> AfterBias {
         match act {
             None => AfterBias::Identity,
             Some(Activation::Relu) => AfterBias::Relu,

@@ -1,6 +1,8 @@
 //! Layer norms: `sam2_utils.LayerNorm2d` and the channels-last `nn.LayerNorm`.
 
 use crate::error::Result;
+use crate::kernels::pointwise::AfterBias;
+use crate::Activation;
 use candle_core::{DType, Module, Tensor};
 use candle_nn::VarBuilder;
 
@@ -40,6 +42,43 @@ impl LayerNorm2d {
     pub fn forward_nhwc(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         candle_nn::ops::layer_norm(&x.contiguous()?, &self.weight, &self.bias, self.eps)
     }
+
+    /// `act(norm(x))` for `[B, C, H, W]`: on the kernels' path the activation runs in
+    /// the norm's pass, on each block of its output while in cache (the mask
+    /// downsampler's norm + GELU); the same values as the two apart.
+    pub fn forward_act(&self, x: &Tensor, act: Activation) -> candle_core::Result<Tensor> {
+        match self.channels_first_kernel(x, Activation::after_bias(Some(act)))? {
+            Some(y) => Ok(y),
+            None => act.apply_owned(self.forward(x)?),
+        }
+    }
+
+    /// The channels-first kernel with `act` after the norm, where it runs on `x`.
+    fn channels_first_kernel(
+        &self,
+        x: &Tensor,
+        act: AfterBias,
+    ) -> candle_core::Result<Option<Tensor>> {
+        let Some((w, b)) = &self.host else {
+            return Ok(None);
+        };
+        if !crate::kernels::uses_kernels(&[x]) || !x.is_contiguous() {
+            return Ok(None);
+        }
+        let (bn, c, h, wd) = x.dims4()?;
+        let (storage, layout) = x.storage_and_layout();
+        let data = crate::kernels::dense_f32(&storage, layout)?;
+        let mut out = crate::kernels::output_buffer(data.len());
+        crate::kernels::layer_norm_channels_first_act(
+            data,
+            (bn, c, h * wd),
+            (w, b),
+            self.eps,
+            act,
+            &mut out,
+        );
+        Tensor::from_vec(out, (bn, c, h, wd), x.device()).map(Some)
+    }
 }
 
 impl Module for LayerNorm2d {
@@ -47,22 +86,8 @@ impl Module for LayerNorm2d {
     /// channels-first kernel of [`crate::kernels::layer_norm_channels_first`];
     /// otherwise the fused last-dim layer norm on a channels-last copy.
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        if crate::kernels::uses_kernels(&[x]) && x.is_contiguous() {
-            if let Some((w, b)) = &self.host {
-                let (bn, c, h, wd) = x.dims4()?;
-                let (storage, layout) = x.storage_and_layout();
-                let data = crate::kernels::dense_f32(&storage, layout)?;
-                let mut out = crate::kernels::output_buffer(data.len());
-                crate::kernels::layer_norm_channels_first(
-                    data,
-                    (bn, c, h * wd),
-                    w,
-                    b,
-                    self.eps,
-                    &mut out,
-                );
-                return Tensor::from_vec(out, (bn, c, h, wd), x.device());
-            }
+        if let Some(y) = self.channels_first_kernel(x, AfterBias::Identity)? {
+            return Ok(y);
         }
         let x = x.permute((0, 2, 3, 1))?.contiguous()?;
         let x = candle_nn::ops::layer_norm(&x, &self.weight, &self.bias, self.eps)?;

@@ -150,6 +150,13 @@ fn convolutions_agree_on_both_paths() {
     both_paths("layer norm 2d", Precision::F32, F32_TOL, || {
         ln.forward(&x).unwrap()
     });
+    both_paths("layer norm 2d + gelu", Precision::F32, F32_TOL, || {
+        ln.forward_act(&x, Activation::Gelu).unwrap()
+    });
+    // in one pass the values of the two apart
+    let fused = ln.forward_act(&x, Activation::Gelu).unwrap();
+    let apart = Activation::Gelu.apply(&ln.forward(&x).unwrap()).unwrap();
+    assert_eq!(max_abs_diff(&fused, &apart), 0.0, "norm + gelu fused");
     for act in [Activation::Gelu, Activation::Relu] {
         let x = input("act", &[3, 1000]);
         both_paths(&format!("{act:?}"), Precision::F32, F32_TOL, || {

@@ -2,6 +2,7 @@
 //! without the two layout copies a channels-last norm needs: every pass runs along
 //! the contiguous positions, vectorized, with the channels as the outer loop.
 
+use super::pointwise::{bias_act_rows, AfterBias};
 use super::SendPtr;
 use rayon::prelude::*;
 
@@ -16,10 +17,22 @@ const POSITIONS: usize = 512;
 /// If a slice length does not match the shapes.
 pub fn layer_norm_channels_first(
     x: &[f32],
-    (batch, c, p): (usize, usize, usize),
+    shape: (usize, usize, usize),
     weight: &[f32],
     bias: &[f32],
     eps: f32,
+    out: &mut [f32],
+) {
+    layer_norm_channels_first_act(x, shape, (weight, bias), eps, AfterBias::Identity, out)
+}
+
+/// [`layer_norm_channels_first`], then `act` on every output value, in the same pass.
+pub(crate) fn layer_norm_channels_first_act(
+    x: &[f32],
+    (batch, c, p): (usize, usize, usize),
+    (weight, bias): (&[f32], &[f32]),
+    eps: f32,
+    act: AfterBias,
     out: &mut [f32],
 ) {
     assert_eq!(x.len(), batch * c * p, "layer norm input length");
@@ -44,12 +57,10 @@ pub fn layer_norm_channels_first(
             norm_columns(
                 x.as_ptr().add(base),
                 out.get().add(base),
-                p,
-                c,
-                n,
-                weight,
-                bias,
+                (p, c, n),
+                (weight, bias),
                 eps,
+                act,
             )
         };
     });
@@ -60,16 +71,13 @@ pub fn layer_norm_channels_first(
 /// # Safety
 /// `src` and `dst` must cover `c` rows of `n` elements at stride `stride`, and no other
 /// thread may write those elements of `dst` meanwhile.
-#[allow(clippy::too_many_arguments)]
 unsafe fn norm_columns(
     src: *const f32,
     dst: *mut f32,
-    stride: usize,
-    c: usize,
-    n: usize,
-    weight: &[f32],
-    bias: &[f32],
+    (stride, c, n): (usize, usize, usize),
+    (weight, bias): (&[f32], &[f32]),
     eps: f32,
+    act: AfterBias,
 ) {
     // SAFETY: the caller's extents.
     let rows = (0..c).map(|ch| unsafe { std::slice::from_raw_parts(src.add(ch * stride), n) });
@@ -79,6 +87,11 @@ unsafe fn norm_columns(
         .map(|ch| unsafe { std::slice::from_raw_parts_mut(dst.add(ch * stride), n) })
         .collect();
     norm_rows(&src_rows, &mut dst_rows, weight, bias, eps);
+    if act != AfterBias::Identity {
+        for row in dst_rows {
+            bias_act_rows(row, None, act);
+        }
+    }
 }
 
 crate::multiversion! {
