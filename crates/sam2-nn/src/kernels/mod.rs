@@ -31,8 +31,8 @@ pub use flash::{attention_f32, AttentionDims, AttentionLayout, RowLayout, K_BLOC
 pub(crate) use gemm::{matmul, matmul_column_blocks, mlp2, mlp2_fuses, Epilogue};
 
 pub use gemm::{matmul_f32, Strides};
-pub(crate) use norm::layer_norm_channels_first_act;
 pub use norm::layer_norm_channels_first;
+pub(crate) use norm::layer_norm_channels_first_act;
 pub use pointwise::{erf, gelu};
 pub use pool::{max_pool_nhwc, max_pool_nhwc_strided};
 pub use softmax::{exp_nonpositive, softmax_last_dim_owned};
