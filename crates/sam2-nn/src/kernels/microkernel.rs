@@ -475,6 +475,18 @@ mod tests {
         }
     }
 
+    /// `f::<MR>()` for every tile and panel width of the families (4, 6, 8, 12, 16, 32).
+    macro_rules! every_width {
+        ($f:ident) => {
+            $f::<4>();
+            $f::<6>();
+            $f::<8>();
+            $f::<12>();
+            $f::<16>();
+            $f::<32>();
+        };
+    }
+
     /// [`pack_full`]'s two ways, the vector one where the CPU has it.
     type PackFull = unsafe fn(*const f32, usize, usize, *mut f32);
     fn full_pack_paths<const MR: usize>() -> Vec<(&'static str, PackFull)> {
@@ -515,12 +527,7 @@ mod tests {
                 }
             }
         }
-        check::<4>();
-        check::<6>();
-        check::<8>();
-        check::<12>();
-        check::<16>();
-        check::<32>();
+        every_width!(check);
     }
 
     /// Single-thread time of packing one full tile of every width, on both paths, from
@@ -543,12 +550,7 @@ mod tests {
                 println!("{MR} rows x {kc} steps, {name}: {ns:.1} ns per tile");
             }
         }
-        run::<4>();
-        run::<6>();
-        run::<8>();
-        run::<12>();
-        run::<16>();
-        run::<32>();
+        every_width!(run);
     }
 
     /// Single-thread throughput of a full tile on L1-resident data:
