@@ -226,6 +226,7 @@ impl PackedKeys {
             // copies of a width known to the compiler: a copy call per few values costs
             // more than the copy, an element loop a load and a store per value
             match (cols, mr) {
+                // the whole value tiles of AVX2 and of AVX-512
                 (6, 6) => copy_steps::<6>(dst, &v[c0..], v_ld),
                 (12, 12) => copy_steps::<12>(dst, &v[c0..], v_ld),
                 _ => {
@@ -983,6 +984,31 @@ pub(crate) mod tests {
     use super::*;
     use candle_core::Device;
     use sam2_testkit::max_abs_diff;
+
+    /// Whole steps at both widths the value tiles use (12 is AVX-512's, which the
+    /// attention tests reach only on such a CPU), a partial step left alone.
+    #[test]
+    fn value_steps_copy_whole_rows_of_the_width() {
+        fn check<const N: usize>() {
+            let ld = N + 5;
+            let src: Vec<f32> = (0..4 * ld).map(|i| i as f32).collect();
+            let mut dst = vec![f32::NAN; 3 * N + 2];
+            copy_steps::<N>(&mut dst, &src, ld);
+            for j in 0..3 {
+                assert_eq!(
+                    &dst[j * N..(j + 1) * N],
+                    &src[j * ld..j * ld + N],
+                    "{N}: step {j}"
+                );
+            }
+            assert!(
+                dst[3 * N..].iter().all(|v| v.is_nan()),
+                "{N}: past the whole steps"
+            );
+        }
+        check::<6>();
+        check::<12>();
+    }
 
     /// Plain softmax attention in f64, one group at a time.
     pub(crate) fn naive(

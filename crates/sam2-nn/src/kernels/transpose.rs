@@ -76,10 +76,8 @@ pub fn pixel_shuffle_2x2(y: &[f32], (b, o, h, w): (usize, usize, usize, usize)) 
 
 /// An 8 × 8 block of f32 transposed in registers: `rows[i]` holds row `i`, vector `j`
 /// of the result column `j` (`rows[0][j], …, rows[7][j]`). The tile packing and the
-/// attention's output share it.
-///
-/// # Safety
-/// The CPU must have AVX.
+/// attention's output share it. Safe to call from code compiled with AVX (the AVX2
+/// kernels); elsewhere the call is `unsafe` and the caller checks the CPU.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
 #[inline]
