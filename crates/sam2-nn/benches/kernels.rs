@@ -256,5 +256,31 @@ fn main() -> candle_core::Result<()> {
             gflop / s
         );
     }
+    // the layout changes between channels-first maps (convolutions, the reference's
+    // outputs) and the blocks that run channels-last: (what, channels, side)
+    for (what, c, side) in [
+        ("layout 256x64² (mem enc, decoder)", 256, 64),
+        ("layout 64x64² (mem enc output)", 64, 64),
+    ] {
+        if !what.contains(&only) {
+            continue;
+        }
+        let x = Tensor::randn(0f32, 1.0, (1, c, side, side), &dev)?;
+        let nhwc = sam2_nn::channels_last(&x)?;
+        let to_last = time(iters, || {
+            sam2_nn::channels_last(&x).unwrap();
+        });
+        let to_first = time(iters, || {
+            sam2_nn::channels_first(&nhwc).unwrap();
+        });
+        let gb = (2 * 4 * c * side * side) as f64 / 1e9;
+        println!(
+            "{what:>34}: to channels-last {:6.2} ms {:5.1} GB/s, to channels-first {:6.2} ms {:5.1} GB/s",
+            to_last * 1e3,
+            gb / to_last,
+            to_first * 1e3,
+            gb / to_first
+        );
+    }
     Ok(())
 }

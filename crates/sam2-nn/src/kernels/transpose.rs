@@ -1,11 +1,15 @@
 //! Batched 2-D transposes of f32 data on all threads (channels-first ↔ channels-last
-//! copies: `[B, C, H·W] ↔ [B, H·W, C]`), in square tiles so that both sides are read
-//! and written a cache line at a time; and the 8 × 8 register transpose the tile
-//! packing and the attention's output use.
+//! copies: `[B, C, H·W] ↔ [B, H·W, C]`), and the 8 × 8 register transpose that they,
+//! the tile packing and the attention's output use.
 
 use rayon::prelude::*;
 
-const TILE: usize = 32;
+/// Output rows per task of [`transpose_batched`].
+const BAND: usize = 32;
+/// Output rows written together: eight lines at once, however far apart the rows are
+/// (a whole band of 32 rows `H·W · 4` bytes apart, a multiple of 4 KB, would map to
+/// one set of an 8-way L1 and evict itself).
+const GROUP: usize = 8;
 
 /// `out[b][j][i] = x[b][i][j]` for `x [B, rows, cols]`: `out [B, cols, rows]`.
 ///
@@ -17,33 +21,78 @@ pub fn transpose_batched(x: &[f32], (b, rows, cols): (usize, usize, usize)) -> V
     if out.is_empty() {
         return out;
     }
-    // one task per band of TILE output rows (input columns) of one image: every value
+    #[cfg(target_arch = "x86_64")]
+    let avx = super::cpu::cpu_level() >= super::cpu::CpuLevel::Avx2;
+    // one task per band of BAND output rows (input columns) of one image: every value
     // of the band is written
-    let bands = cols.div_ceil(TILE);
+    let bands = cols.div_ceil(BAND);
     let out_ptr = super::SendPtr(out.as_mut_ptr());
     (0..b * bands).into_par_iter().for_each(|t| {
         let (img, band) = (t / bands, t % bands);
-        let c0 = band * TILE;
-        let c1 = (c0 + TILE).min(cols);
         let src = &x[img * rows * cols..(img + 1) * rows * cols];
-        // SAFETY: this task alone writes output rows c0..c1 of image `img`.
-        let dst = unsafe {
-            std::slice::from_raw_parts_mut(
-                out_ptr.get().add((img * cols + c0) * rows),
-                (c1 - c0) * rows,
-            )
-        };
-        for r0 in (0..rows).step_by(TILE) {
-            let r1 = (r0 + TILE).min(rows);
-            for r in r0..r1 {
-                let row = &src[r * cols..];
-                for c in c0..c1 {
-                    dst[(c - c0) * rows + r] = row[c];
+        for c0 in (band * BAND..((band + 1) * BAND).min(cols)).step_by(GROUP) {
+            let width = GROUP.min(cols - c0);
+            // SAFETY: this task alone writes output rows c0..c0 + width of image `img`.
+            let dst = unsafe {
+                std::slice::from_raw_parts_mut(
+                    out_ptr.get().add((img * cols + c0) * rows),
+                    width * rows,
+                )
+            };
+            // the rows done 8 × 8 in registers
+            #[cfg(target_arch = "x86_64")]
+            let r0 = if avx && width == GROUP {
+                let whole = rows / 8 * 8;
+                // SAFETY: AVX2 checked; the group's 8 columns of rows `< whole` of
+                // `src` and values `< whole` of its 8 output rows in `dst`.
+                unsafe { transpose_group_avx(&src[c0..], cols, whole, dst, rows) };
+                whole
+            } else {
+                0
+            };
+            #[cfg(not(target_arch = "x86_64"))]
+            let r0 = 0;
+            for r in r0..rows {
+                for (j, &v) in src[r * cols + c0..][..width].iter().enumerate() {
+                    dst[j * rows + r] = v;
                 }
             }
         }
     });
     out
+}
+
+/// Output rows `0..8` (`dst`, `ld_dst` apart), columns `0..rows`, from the first 8
+/// columns of `rows` rows of `src` (`ld_src` apart), 8 × 8 blocks in registers.
+///
+/// # Safety
+/// The CPU must have AVX; `rows` must be a multiple of 8 and both slices cover the
+/// values named.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn transpose_group_avx(
+    src: &[f32],
+    ld_src: usize,
+    rows: usize,
+    dst: &mut [f32],
+    ld_dst: usize,
+) {
+    use std::arch::x86_64::{_mm256_loadu_ps, _mm256_storeu_ps};
+    debug_assert!(rows.is_multiple_of(8) && src.len() >= (rows.max(1) - 1) * ld_src + 8);
+    debug_assert!(dst.len() >= 7 * ld_dst + rows);
+    let (s, d) = (src.as_ptr(), dst.as_mut_ptr());
+    for r0 in (0..rows).step_by(8) {
+        // SAFETY: rows r0..r0 + 8 of `src` hold 8 values at each row start, and the
+        // 8 rows of `dst` values r0..r0 + 8 (caller).
+        unsafe {
+            let block = transpose_8x8(std::array::from_fn(|i| {
+                _mm256_loadu_ps(s.add((r0 + i) * ld_src))
+            }));
+            for (j, v) in block.into_iter().enumerate() {
+                _mm256_storeu_ps(d.add(j * ld_dst + r0), v);
+            }
+        }
+    }
 }
 
 /// `out [B, O, 2H, 2W]` from `y [B, O·4, H·W]` whose rows are `(o, i, j)`:
@@ -209,6 +258,7 @@ mod tests {
             (1, 1, 5),
             (3, 64, 64),
             (1, 5, 1),
+            (1, 24, 41),
         ] {
             let x: Vec<f32> = (0..b * rows * cols).map(|i| i as f32).collect();
             let t = transpose_batched(&x, (b, rows, cols));
