@@ -40,9 +40,9 @@ impl PatchEmbed {
         })
     }
 
-    /// `[B, 3, H, W] -> [B, H/4, W/4, C]`.
+    /// `[B, 3, H, W] -> [B, H/4, W/4, C]` (contiguous).
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(self.proj.forward(x)?.permute((0, 2, 3, 1))?)
+        Ok(sam2_nn::channels_last(&self.proj.forward(x)?)?)
     }
 }
 
@@ -369,7 +369,7 @@ impl Hiera {
         let (_, h, w, _) = x.dims4()?;
         let pos = self.pos_embed(h, w)?;
         let mut x = if x.dims() == pos.dims() {
-            add(&x.contiguous()?, &pos)?
+            add(&x, &pos)?
         } else {
             x.broadcast_add(&pos)?
         };
