@@ -66,8 +66,10 @@ pub fn transpose_batched(x: &[f32], (b, rows, cols): (usize, usize, usize)) -> V
 /// columns of `rows` rows of `src` (`ld_src` apart), 8 × 8 blocks in registers.
 ///
 /// # Safety
-/// The CPU must have AVX; `rows` must be a multiple of 8 and both slices cover the
-/// values named.
+/// The CPU must have AVX.
+///
+/// # Panics
+/// If `rows` is not a multiple of 8 or a slice does not cover the values named.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
 unsafe fn transpose_group_avx(
@@ -78,8 +80,9 @@ unsafe fn transpose_group_avx(
     ld_dst: usize,
 ) {
     use std::arch::x86_64::{_mm256_loadu_ps, _mm256_storeu_ps};
-    debug_assert!(rows.is_multiple_of(8) && src.len() >= (rows.max(1) - 1) * ld_src + 8);
-    debug_assert!(dst.len() >= 7 * ld_dst + rows);
+    // once per group of 8 output rows, so checked in release builds too
+    assert!(rows.is_multiple_of(8) && src.len() >= (rows.max(1) - 1) * ld_src + 8);
+    assert!(dst.len() >= 7 * ld_dst + rows);
     let (s, d) = (src.as_ptr(), dst.as_mut_ptr());
     for r0 in (0..rows).step_by(8) {
         // SAFETY: rows r0..r0 + 8 of `src` hold 8 values at each row start, and the
