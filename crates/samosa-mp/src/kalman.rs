@@ -2,7 +2,7 @@
 //! `KalmanFilter`, as in `samurai/sam2/sam2/utils/kalman_filter.py`) and an
 //! extended one with a constant turn-rate model of the centre.
 
-use crate::linalg::Mat;
+use crate::linalg::{column, diag, Mat};
 use crate::predictor::MotionPredictor;
 use samosa_geometry::BBox;
 
@@ -26,13 +26,13 @@ fn to_box(cx: f64, cy: f64, a: f64, h: f64) -> BBox {
 /// semi-definite in floating point. `None` when the innovation covariance is
 /// singular or the result is not finite.
 fn update(mean: &Mat, cov: &Mat, hm: &Mat, r: &Mat, z: &[f64]) -> Option<(Mat, Mat)> {
-    let s = &(&(hm * cov) * &hm.t()) + r;
-    let k = &(cov * &hm.t()) * &s.inverse()?;
-    let innovation = &Mat::column(z) - &(hm * mean);
+    let s = &(&(hm * cov) * &hm.transpose()) + r;
+    let k = &(cov * &hm.transpose()) * &s.clone().try_inverse()?;
+    let innovation = &column(z) - &(hm * mean);
     let mean = mean + &(&k * &innovation);
-    let i_kh = &Mat::identity(cov.rows) - &(&k * hm);
-    let cov = &(&(&i_kh * cov) * &i_kh.t()) + &(&(&k * r) * &k.t());
-    let finite = mean.data.iter().chain(&cov.data).all(|v| v.is_finite());
+    let i_kh = &Mat::identity(cov.nrows(), cov.nrows()) - &(&k * hm);
+    let cov = &(&(&i_kh * cov) * &i_kh.transpose()) + &(&(&k * r) * &k.transpose());
+    let finite = mean.iter().chain(cov.iter()).all(|v| v.is_finite());
     finite.then_some((mean, cov))
 }
 
@@ -52,7 +52,7 @@ const STD_VELOCITY: f64 = 1.0 / 160.0;
 
 impl Default for KalmanFilter {
     fn default() -> Self {
-        let mut motion = Mat::identity(8);
+        let mut motion = Mat::identity(8, 8);
         for i in 0..4 {
             motion[(i, 4 + i)] = 1.0;
         }
@@ -92,8 +92,8 @@ impl KalmanFilter {
             1e-5,
             10.0 * STD_VELOCITY * h,
         ];
-        self.mean = Some(Mat::column(&[z[0], z[1], z[2], z[3], 0.0, 0.0, 0.0, 0.0]));
-        self.cov = Mat::diag(&std.map(|s| s * s));
+        self.mean = Some(column(&[z[0], z[1], z[2], z[3], 0.0, 0.0, 0.0, 0.0]));
+        self.cov = diag(&std.map(|s| s * s));
     }
 
     fn predicted(&self, mean: &Mat) -> (Mat, Mat) {
@@ -108,9 +108,9 @@ impl KalmanFilter {
             1e-5,
             STD_VELOCITY * h,
         ];
-        let q = Mat::diag(&std.map(|s| s * s));
+        let q = diag(&std.map(|s| s * s));
         let m = &self.motion * mean;
-        let c = &(&(&self.motion * &self.cov) * &self.motion.t()) + &q;
+        let c = &(&(&self.motion * &self.cov) * &self.motion.transpose()) + &q;
         (m, c)
     }
 }
@@ -131,7 +131,7 @@ impl MotionPredictor for KalmanFilter {
         let (m, c) = self.predicted(mean);
         let h = m[(3, 0)];
         let std = [STD_POSITION * h, STD_POSITION * h, 1e-1, STD_POSITION * h];
-        let r = Mat::diag(&std.map(|s| s * s));
+        let r = diag(&std.map(|s| s * s));
         match update(&m, &c, &self.update_mat, &r, &z) {
             Some((m, c)) => {
                 self.mean = Some(m);
@@ -188,7 +188,7 @@ impl ExtendedKalmanFilter {
             s[7],
             s[8],
         ];
-        let mut j = Mat::identity(9);
+        let mut j = Mat::identity(9, 9);
         // d(vx1, vy1)/d(vx, vy) = R(ω); d/dω = (−vy1, vx1).
         for (row, add_to_pos) in [(2usize, 0usize), (3, 1)] {
             let (a, b, dw) = if row == 2 {
@@ -210,7 +210,7 @@ impl ExtendedKalmanFilter {
 
     fn process_noise(h: f64, turn_std: f64) -> Mat {
         let (p, v) = (STD_POSITION * h, STD_VELOCITY * h);
-        Mat::diag(&[
+        diag(&[
             p * p,
             p * p,
             v * v,
@@ -225,7 +225,7 @@ impl ExtendedKalmanFilter {
 
     fn predicted(&self, s: &[f64; 9]) -> ([f64; 9], Mat) {
         let (next, j) = Self::transition(s);
-        let cov = &(&(&j * &self.cov) * &j.t()) + &Self::process_noise(s[6], self.turn_std);
+        let cov = &(&(&j * &self.cov) * &j.transpose()) + &Self::process_noise(s[6], self.turn_std);
         (next, cov)
     }
 }
@@ -243,7 +243,7 @@ impl MotionPredictor for ExtendedKalmanFilter {
             let h = z[3];
             let (p, v) = (2.0 * STD_POSITION * h, 10.0 * STD_VELOCITY * h);
             self.mean = Some([z[0], z[1], 0.0, 0.0, 0.0, z[2], z[3], 0.0, 0.0]);
-            self.cov = Mat::diag(&[p * p, p * p, v * v, v * v, 1e-2, 1e-4, p * p, 1e-10, v * v]);
+            self.cov = diag(&[p * p, p * p, v * v, v * v, 1e-2, 1e-4, p * p, 1e-10, v * v]);
             return;
         };
         let (m, c) = self.predicted(&mean);
@@ -253,11 +253,11 @@ impl MotionPredictor for ExtendedKalmanFilter {
             hm[(r, col)] = 1.0;
         }
         let std = [STD_POSITION * h, STD_POSITION * h, 1e-1, STD_POSITION * h];
-        let r = Mat::diag(&std.map(|s| s * s));
-        match update(&Mat::column(&m), &c, &hm, &r, &z) {
+        let r = diag(&std.map(|s| s * s));
+        match update(&column(&m), &c, &hm, &r, &z) {
             Some((m, c)) => {
                 let mut s = [0.0; 9];
-                s.copy_from_slice(&m.data);
+                s.copy_from_slice(m.as_slice());
                 // Keep the turn rate physical (at most a quarter turn per frame).
                 s[4] = s[4].clamp(-std::f64::consts::FRAC_PI_2, std::f64::consts::FRAC_PI_2);
                 self.mean = Some(s);
