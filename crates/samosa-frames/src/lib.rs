@@ -44,6 +44,7 @@ mod h264_decoder;
 mod image_stream;
 mod integrity;
 mod listing;
+mod mp4_demux;
 #[cfg(feature = "h264")]
 mod mp4_source;
 #[cfg(feature = "h264")]
@@ -59,6 +60,7 @@ pub use image::RgbImage;
 pub use image_stream::{ImageStreamSource, MAX_STREAM_IMAGE_BYTES};
 pub use integrity::check_jpeg;
 pub use listing::{list_images, natural_cmp};
+pub use mp4_demux::{AvcConfig, DemuxError, Mp4Demuxer, Mp4Sample};
 #[cfg(feature = "h264")]
 pub use mp4_source::Mp4Source;
 #[cfg(feature = "h264")]

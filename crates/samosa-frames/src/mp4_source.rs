@@ -1,4 +1,4 @@
-//! H.264 in an MP4 container, demuxed by `mp4` and decoded by OpenH264
+//! H.264 in an MP4 container, demuxed by [`Mp4Demuxer`] and decoded by OpenH264
 //! (compiled from its bundled source, no system library).
 
 use std::collections::VecDeque;
@@ -6,7 +6,7 @@ use std::fs::File;
 use std::io::BufReader;
 use std::path::{Path, PathBuf};
 
-use mp4::{MediaType, Mp4Reader, TrackType};
+use crate::mp4_demux::{DemuxError, Mp4Demuxer};
 
 use crate::h264::{avcc_to_annex_b, profile_name, push_nal, sps_profile_idc};
 use crate::h264_decoder::{H264Decoder, Picture};
@@ -23,11 +23,10 @@ use crate::{Frame, FrameError, FrameSource};
 /// or misordered sequence.
 pub struct Mp4Source {
     path: PathBuf,
-    reader: Mp4Reader<BufReader<File>>,
-    track_id: u32,
+    demuxer: Mp4Demuxer<BufReader<File>>,
     sample_count: u32,
-    /// 1-based id of the next sample to decode (the `mp4` crate's numbering).
-    next_sample: u32,
+    /// Whether the parameter sets have gone to the decoder.
+    started: bool,
     /// Bytes of a NAL length field in a sample.
     length_size: usize,
     /// SPS and PPS as Annex B, sent before the first sample.
@@ -64,78 +63,46 @@ impl Mp4Source {
             _ => FrameError::io(path, e),
         })?;
         let size = file.metadata().map_err(|e| FrameError::io(path, e))?.len();
-        let reader = Mp4Reader::read_header(BufReader::new(file), size)
-            .map_err(|e| FrameError::video(path, format!("not a readable MP4 file: {e}")))?;
-        let track = reader
-            .tracks()
-            .values()
-            .filter(|t| matches!(t.track_type(), Ok(TrackType::Video)))
-            .min_by_key(|t| t.track_id())
-            .ok_or_else(|| FrameError::video(path, "the file has no video track"))?;
-        match track.media_type() {
-            Ok(MediaType::H264) => {}
-            other => {
-                let codec = match other {
-                    Ok(m) => m.to_string(),
-                    Err(_) => track
-                        .box_type()
-                        .map(|b| b.to_string())
-                        .unwrap_or_else(|_| "unknown".into()),
-                };
-                return Err(FrameError::NeedsFfmpeg {
-                    path: path.to_path_buf(),
-                    what: format!(
-                        "its video track (codec {codec}; the built-in decoder reads H.264 in avc1)"
-                    ),
-                });
-            }
-        }
-        let stbl = &track.trak.mdia.minf.stbl;
-        let avcc = &stbl
-            .stsd
-            .avc1
-            .as_ref()
-            .ok_or_else(|| FrameError::video(path, "the H.264 track has no avc1 box"))?
-            .avcc;
-        let sps = avcc
-            .sequence_parameter_sets
+        let demuxer = Mp4Demuxer::new(BufReader::new(file), size).map_err(|e| match e {
+            DemuxError::Unsupported(what) => FrameError::NeedsFfmpeg {
+                path: path.to_path_buf(),
+                what,
+            },
+            DemuxError::Io(message) => FrameError::io(path, std::io::Error::other(message)),
+            DemuxError::Malformed(message) => FrameError::video(path, message),
+        })?;
+        let avc = demuxer.avc();
+        let sps = avc
+            .sps
             .first()
             .ok_or_else(|| FrameError::video(path, "the avcC box has no SPS"))?;
-        let profile_idc = sps_profile_idc(&sps.bytes)
+        let profile_idc = sps_profile_idc(sps)
             .ok_or_else(|| FrameError::video(path, "the avcC box's first SPS is not an SPS"))?;
         let mut parameter_sets = Vec::new();
-        for nal in avcc
-            .sequence_parameter_sets
-            .iter()
-            .chain(&avcc.picture_parameter_sets)
-        {
-            push_nal(&nal.bytes, &mut parameter_sets);
+        for nal in avc.sps.iter().chain(&avc.pps) {
+            push_nal(nal, &mut parameter_sets);
         }
-        // Composition offsets that differ between samples mean frames are
-        // stored out of presentation order (B-frames).
-        let reordered = stbl.ctts.as_ref().is_some_and(|ctts| {
-            let mut offsets = ctts.entries.iter().map(|e| e.sample_offset);
-            let first = offsets.next();
-            offsets.any(|o| Some(o) != first)
-        });
+        let reordered = demuxer.has_reordered_frames();
+        let length_size = avc.length_size;
         let decoder = H264Decoder::new()
             .map_err(|e| FrameError::video(path, format!("cannot start the H.264 decoder: {e}")))?;
-        let seconds = track.duration().as_secs_f64();
-        let frame_rate = (track.sample_count() > 0 && seconds > 0.0)
-            .then(|| track.sample_count() as f64 / seconds)
+        let sample_count = demuxer.sample_count();
+        let frame_rate = demuxer
+            .duration_seconds()
+            .filter(|s| *s > 0.0)
+            .map(|s| sample_count as f64 / s)
             .filter(|r| r.is_finite());
         let mut source = Self {
             frame_rate,
             path: path.to_path_buf(),
-            track_id: track.track_id(),
-            sample_count: track.sample_count(),
+            sample_count,
             size: (0, 0),
-            length_size: avcc.length_size_minus_one as usize + 1,
+            length_size,
             parameter_sets,
             profile_idc,
             reordered,
-            reader,
-            next_sample: 1,
+            demuxer,
+            started: false,
             decoder,
             ready: VecDeque::new(),
             last_time: None,
@@ -167,7 +134,11 @@ impl Mp4Source {
     /// Decodes samples until a frame is ready or the stream is exhausted.
     fn fill(&mut self) -> Result<(), FrameError> {
         while self.ready.is_empty() && !self.flushed {
-            if self.next_sample > self.sample_count {
+            let sample = self.demuxer.next_sample().map_err(|e| FrameError::Decode {
+                frame: self.path.display().to_string(),
+                message: e.to_string(),
+            })?;
+            let Some(sample) = sample else {
                 let rest = self.decoder.flush().map_err(|message| FrameError::Decode {
                     frame: format!("{} (end of stream)", self.path.display()),
                     message,
@@ -175,33 +146,21 @@ impl Mp4Source {
                 self.ready.extend(rest);
                 self.flushed = true;
                 break;
-            }
-            let id = self.next_sample;
-            self.next_sample += 1;
-            let sample_name = || format!("{} sample {id}", self.path.display());
-            let sample = self
-                .reader
-                .read_sample(self.track_id, id)
-                .map_err(|e| FrameError::Decode {
-                    frame: sample_name(),
-                    message: e.to_string(),
-                })?
-                .ok_or_else(|| FrameError::Decode {
-                    frame: sample_name(),
-                    message: "the sample is missing from the file".into(),
-                })?;
-            let mut packet = if id == 1 {
-                self.parameter_sets.clone()
-            } else {
-                Vec::new()
             };
+            let sample_name = || format!("{} sample {}", self.path.display(), sample.number);
+            let mut packet = if self.started {
+                Vec::new()
+            } else {
+                self.parameter_sets.clone()
+            };
+            self.started = true;
             avcc_to_annex_b(&sample.bytes, self.length_size, &mut packet).map_err(|message| {
                 FrameError::Decode {
                     frame: sample_name(),
                     message,
                 }
             })?;
-            let time = composition_time(sample.start_time, sample.rendering_offset);
+            let time = composition_time(sample.decode_time, sample.composition_offset);
             let decoded =
                 self.decoder
                     .decode(&packet, time)
@@ -222,7 +181,7 @@ impl Mp4Source {
 /// orders like it: decode time plus composition offset, which may be
 /// negative, shifted by 2^40.
 fn composition_time(decode_time: u64, offset: i32) -> u64 {
-    (decode_time as i64 + offset as i64 + (1 << 40)) as u64
+    (decode_time as i128 + offset as i128 + (1 << 40)).clamp(0, u64::MAX as i128) as u64
 }
 
 impl FrameSource for Mp4Source {

@@ -23,7 +23,8 @@ pub use mutate::{mutate_bytes, mutate_text, INTERESTING_NUMBERS};
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::PathBuf;
-use std::time::Instant;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
 /// splitmix64: small, fast, deterministic.
 #[derive(Debug, Clone)]
@@ -71,6 +72,8 @@ pub struct Report {
     pub accepted: usize,
     /// Inputs whose run panicked.
     pub crashes: usize,
+    /// The longest one input took.
+    pub slowest: Duration,
 }
 
 /// One fuzz target: a name, a number of inputs and a seed.
@@ -79,6 +82,7 @@ pub struct Fuzzer {
     name: String,
     iterations: usize,
     seed: u64,
+    budget: Option<Duration>,
 }
 
 impl Fuzzer {
@@ -97,7 +101,16 @@ impl Fuzzer {
             name: name.to_string(),
             iterations: ((iterations as f64) * scale).round().max(1.0) as usize,
             seed: seed ^ name.bytes().fold(0u64, |h, b| h.rotate_left(7) ^ b as u64),
+            budget: None,
         }
+    }
+
+    /// Treats an input that runs longer than `budget` as a hang: the input
+    /// is saved (as for a crash) and the process aborts, so a target that
+    /// loops forever fails its test instead of stalling it.
+    pub fn with_time_budget(mut self, budget: Duration) -> Self {
+        self.budget = Some(budget);
+        self
     }
 
     /// Runs `target` on every corpus entry, then on mutations of them
@@ -123,6 +136,10 @@ impl Fuzzer {
         );
         let mut rng = Rng::new(self.seed);
         let start = Instant::now();
+        let watched = self
+            .budget
+            .map(|budget| Watchdog::start(&self.name, budget));
+        let mut slowest = Duration::ZERO;
         let mut crashes = 0usize;
         let mut inputs = 0usize;
         let mut accepted = 0usize;
@@ -136,7 +153,15 @@ impl Fuzzer {
             };
             let mut local = Rng::new(rng.next_u64());
             inputs += 1;
+            if let Some(w) = &watched {
+                w.begin(i, &input);
+            }
+            let began = Instant::now();
             let outcome = catch_unwind(AssertUnwindSafe(|| target(&input, &mut local)));
+            slowest = slowest.max(began.elapsed());
+            if let Some(w) = &watched {
+                w.end();
+            }
             if let Ok(true) = outcome {
                 accepted += 1;
             }
@@ -150,9 +175,14 @@ impl Fuzzer {
                 );
             }
         }
+        if let Some(w) = watched {
+            w.stop();
+        }
         println!(
-            "fuzz {}: {inputs} inputs tried, {accepted} accepted, {crashes} crashes ({:.1} s)",
+            "fuzz {}: {inputs} inputs tried, {accepted} accepted, {crashes} crashes, \
+             slowest input {:.1} ms ({:.1} s)",
             self.name,
+            slowest.as_secs_f64() * 1e3,
             start.elapsed().as_secs_f64()
         );
         Report {
@@ -160,7 +190,62 @@ impl Fuzzer {
             inputs,
             accepted,
             crashes,
+            slowest,
         }
+    }
+}
+
+/// The input being run and since when; `None` between inputs.
+type Running = Option<(usize, Instant, Vec<u8>)>;
+
+/// A thread that aborts the process when one input outlives the budget.
+struct Watchdog {
+    running: Arc<Mutex<Running>>,
+    done: Arc<std::sync::atomic::AtomicBool>,
+    thread: std::thread::JoinHandle<()>,
+}
+
+impl Watchdog {
+    fn start(name: &str, budget: Duration) -> Self {
+        let running: Arc<Mutex<Running>> = Arc::default();
+        let done = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let (r, d, name) = (running.clone(), done.clone(), name.to_string());
+        let thread = std::thread::spawn(move || {
+            while !d.load(std::sync::atomic::Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(20).min(budget));
+                let guard = r.lock().unwrap_or_else(|e| e.into_inner());
+                if let Some((i, since, input)) = guard.as_ref() {
+                    if since.elapsed() > budget {
+                        let path = save_crash(&format!("{name}-hang"), *i, input);
+                        eprintln!(
+                            "fuzz {name}: input {i} ran longer than {:.1} s (a hang); saved to {}",
+                            budget.as_secs_f64(),
+                            path.map_or("(not saved)".into(), |p| p.display().to_string())
+                        );
+                        std::process::abort();
+                    }
+                }
+            }
+        });
+        Self {
+            running,
+            done,
+            thread,
+        }
+    }
+
+    fn begin(&self, i: usize, input: &[u8]) {
+        *self.running.lock().unwrap_or_else(|e| e.into_inner()) =
+            Some((i, Instant::now(), input.to_vec()));
+    }
+
+    fn end(&self) {
+        *self.running.lock().unwrap_or_else(|e| e.into_inner()) = None;
+    }
+
+    fn stop(self) {
+        self.done.store(true, std::sync::atomic::Ordering::Relaxed);
+        let _ = self.thread.join();
     }
 }
 
