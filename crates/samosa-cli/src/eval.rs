@@ -4,6 +4,7 @@
 mod run_loop;
 mod slurm;
 
+use crate::stdout::{out, outln};
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
@@ -174,7 +175,7 @@ fn load(data: &DatasetArgs) -> Result<Vec<samosa_datasets::Sequence>> {
 /// another shard's) run must use the configuration the folder was started with.
 fn check_config(dir: &Path, tracker: &TrackerArgs) -> Result<()> {
     let path = dir.join("config.toml");
-    let Ok(existing) = std::fs::read_to_string(&path) else {
+    let Ok(existing) = samosa_io::read_text(&path, samosa_tracker::MAX_CONFIG_BYTES) else {
         return Ok(());
     };
     let ours = tracker.method_config()?.to_toml();
@@ -253,7 +254,7 @@ fn run_tracker(a: RunArgs) -> Result<()> {
         in_shard,
     } = plan_run(&a, a.shard)?;
     if pending_total == 0 {
-        println!(
+        outln!(
             "nothing to do: all {in_shard} sequences of shard {} have complete results in {}",
             a.shard,
             a.results.display()
@@ -280,7 +281,7 @@ fn run_tracker(a: RunArgs) -> Result<()> {
         |s| a.tracker.build(&model, Some(s.num_frames())),
         true,
     )?;
-    println!(
+    outln!(
         "{} sequences tracked, {} already complete -> {}",
         summary.written.len(),
         summary.skipped,
@@ -344,7 +345,7 @@ fn score(a: ScoreArgs) -> Result<()> {
             );
         }
     }
-    println!(
+    outln!(
         "{} ({} of {} videos, split {}, {} protocol)\n",
         a.data.dataset,
         selected.len(),
@@ -352,7 +353,7 @@ fn score(a: ScoreArgs) -> Result<()> {
         opts.split,
         opts.protocol
     );
-    print!(
+    out!(
         "{}",
         markdown_table(opts.protocol, &trackers, a.state_accuracy)
     );
@@ -364,20 +365,20 @@ fn score(a: ScoreArgs) -> Result<()> {
         )
     });
     match &attributes_note {
-        Some(note) => println!("\n{note}"),
+        Some(note) => outln!("\n{note}"),
         None if a.attributes => {
-            println!();
-            print!("{}", attribute_table(opts.protocol, &trackers));
+            outln!();
+            out!("{}", attribute_table(opts.protocol, &trackers));
         }
-        None => println!(
+        None => outln!(
             "\n{} attributes over {with_attributes} of {} videos (--attributes prints them; the JSON has them)",
             trackers.first().map_or(0, |t| t.per_attribute.len()),
             selected.len()
         ),
     }
     if a.per_sequence {
-        println!();
-        print!("{}", per_sequence_table(opts.protocol, &trackers));
+        outln!();
+        out!("{}", per_sequence_table(opts.protocol, &trackers));
     }
     if let Some(path) = &a.json {
         let mut doc = json_report(a.data.dataset.name(), opts.protocol, opts.split, &trackers);
@@ -417,7 +418,7 @@ fn split(a: SplitArgs) -> Result<()> {
             } else {
                 "linear"
             };
-            println!("{name}\t{:.1}%\t{tag}", 100.0 * f);
+            outln!("{name}\t{:.1}%\t{tag}", 100.0 * f);
         }
     }
     let mean = shares.iter().map(|(_, f)| f).sum::<f64>() / shares.len().max(1) as f64;
@@ -435,14 +436,14 @@ fn split(a: SplitArgs) -> Result<()> {
         }
     }
     let pct = |n: usize| 100.0 * n as f64 / defined.max(1) as f64;
-    println!(
+    outln!(
         "{}: {nonlinear} of {} videos nonlinear ({:.1}%); mean nonlinear-frame share {:.1}%",
         a.data.dataset,
         seqs.len(),
         100.0 * nonlinear as f64 / seqs.len().max(1) as f64,
         100.0 * mean
     );
-    println!(
+    outln!(
         "frames over a threshold: acceleration {:.1}%, angle deviation {:.1}%, jerk {:.1}% (of {defined} frames)",
         pct(acc),
         pct(angle),
@@ -455,6 +456,6 @@ fn trackingnet_zip(a: ZipArgs) -> Result<()> {
     let seqs = load_dataset(DatasetFormat::TrackingNet, &a.root)
         .with_context(|| format!("loading TrackingNet from {}", a.root.display()))?;
     let n = samosa_eval::write_trackingnet_submission(&seqs, &a.results, &a.out)?;
-    println!("wrote {} ({n} sequences)", a.out.display());
+    outln!("wrote {} ({n} sequences)", a.out.display());
     Ok(())
 }

@@ -5,11 +5,15 @@
 //! the keys of `tools/published_replay.py`, which runs the published code on the
 //! same stream.
 
+use crate::stdout::outln;
 use crate::tracker_args::MethodArgs;
 use anyhow::{Context, Result};
 use samosa_tracker::{parse_stream, Replay};
 use std::io::Write;
 use std::path::PathBuf;
+
+/// The most bytes of a candidate stream (a recorded frame is about 2 KB).
+const MAX_STREAM_BYTES: u64 = 2 << 30;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -26,8 +30,8 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     let method = args.method.resolve()?;
-    let text = std::fs::read_to_string(&args.stream)
-        .with_context(|| format!("reading {}", args.stream.display()))?;
+    let text = samosa_io::read_text(&args.stream, MAX_STREAM_BYTES)
+        .with_context(|| format!("--stream {}", args.stream.display()))?;
     let (header, frames) =
         parse_stream(&text).with_context(|| format!("{}", args.stream.display()))?;
     anyhow::ensure!(
@@ -55,7 +59,7 @@ pub fn run(args: Args) -> Result<()> {
         writeln!(out, "{}", serde_json::to_string(&d)?)?;
     }
     out.flush()?;
-    println!(
+    outln!(
         "{} frames replayed ({}, preset {}) -> {}",
         frames.len(),
         method.method.name(),

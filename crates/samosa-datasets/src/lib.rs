@@ -43,7 +43,7 @@ pub use masks::{
     coco_rle_decode, coco_rle_encode, read_palette_png, voc_palette, write_palette_png,
 };
 pub use sequence::Sequence;
-pub use text::{parse_boxes, read_boxes, read_first_box};
+pub use text::{parse_boxes, read_boxes, read_first_box, MAX_TEXT_BYTES};
 
 /// Which benchmark layout to read.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

@@ -6,8 +6,12 @@ use samosa_geometry::BBox;
 
 use crate::DatasetError;
 
+/// The most bytes of an annotation or result text file (LaSOT's longest
+/// ground truth is about 0.3 MB).
+pub const MAX_TEXT_BYTES: u64 = 256 << 20;
+
 pub(crate) fn read_text(path: &Path) -> Result<String, DatasetError> {
-    std::fs::read_to_string(path).map_err(|e| DatasetError::io(path, e))
+    samosa_io::read_text(path, MAX_TEXT_BYTES).map_err(|e| DatasetError::io(path, e))
 }
 
 /// Lines with their 1-based numbers; a UTF-8 byte-order mark is skipped,

@@ -149,7 +149,7 @@ fn parse_json(path: &Path, text: &str) -> Result<Vec<BBox>, ResultError> {
 }
 
 fn read(path: &Path) -> Result<String, ResultError> {
-    std::fs::read_to_string(path).map_err(|source| {
+    samosa_io::read_text(path, samosa_datasets::MAX_TEXT_BYTES).map_err(|source| {
         ResultError::Read(DatasetError::Io {
             path: path.to_path_buf(),
             source,
@@ -410,7 +410,7 @@ pub fn parse_times(path: &Path, text: &str) -> Result<Vec<f64>, ResultError> {
 /// Whether `dir` holds a readable result for `name` with exactly `frames` boxes.
 pub fn is_complete(dir: &Path, name: &str, format: ResultFormat, frames: usize) -> bool {
     let path = format.path(dir, name);
-    let Ok(text) = std::fs::read_to_string(&path) else {
+    let Ok(text) = read(&path) else {
         return false;
     };
     let boxes = match format {
@@ -442,7 +442,7 @@ pub fn sequence_state(
     frames: usize,
 ) -> SequenceState {
     let path = format.path(dir, name);
-    if let Ok(text) = std::fs::read_to_string(&path) {
+    if let Ok(text) = read(&path) {
         let boxes = match format {
             ResultFormat::Txt | ResultFormat::Got10k => parse_txt(&path, &text),
             ResultFormat::AntiUavJson => parse_json(&path, &text),

@@ -2,6 +2,9 @@
 
 use std::path::{Path, PathBuf};
 
+/// The most bytes of one frame file.
+const MAX_FRAME_FILE_BYTES: u64 = 1 << 30;
+
 use image::ImageReader;
 
 use crate::{Frame, FrameError, FrameSource};
@@ -82,7 +85,7 @@ fn reader(path: &Path) -> Result<ImageReader<std::io::BufReader<std::fs::File>>,
 /// truncated or damaged file is an error, also where the decoder would fill
 /// the missing part (see [`decode_image`]).
 pub fn read_image(path: &Path) -> Result<image::RgbImage, FrameError> {
-    let bytes = std::fs::read(path).map_err(|e| match e.kind() {
+    let bytes = samosa_io::read_bytes(path, MAX_FRAME_FILE_BYTES).map_err(|e| match e.kind() {
         std::io::ErrorKind::NotFound => FrameError::NotFound {
             path: path.to_path_buf(),
         },

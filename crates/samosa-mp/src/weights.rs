@@ -13,6 +13,9 @@ use candle_nn::VarBuilder;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
+/// The most bytes of a motion-predictor weights file (the LSTM's is 1.6 MB).
+pub const MAX_WEIGHTS_BYTES: u64 = 64 << 20;
+
 /// The `format` metadata value of our weights files.
 pub const FORMAT: &str = "samosa-mp/1";
 
@@ -53,6 +56,16 @@ pub enum WeightsError {
         /// The configuration, described (kind, k, layers, hidden).
         config: String,
         /// Which tensor and how it differs.
+        msg: String,
+    },
+    /// A tensor holds a NaN, an infinity or a value no trained predictor has.
+    #[error("{path}: tensor '{tensor}' {msg}; the file is damaged")]
+    Values {
+        /// The weights file.
+        path: PathBuf,
+        /// The tensor's name.
+        tensor: String,
+        /// The offending value and where it is.
         msg: String,
     },
     /// Writing (or renaming into place) the file failed.
@@ -99,7 +112,11 @@ pub fn net_from_tensors(
         .map(|(k, t)| Ok((k, t.to_dtype(DType::F32)?)))
         .collect::<candle_core::Result<_>>()
         .map_err(|e| shape_err(e.to_string()))?;
-    let names: Vec<String> = tensors.keys().cloned().collect();
+    let mut names: Vec<String> = tensors.keys().cloned().collect();
+    names.sort();
+    for name in &names {
+        check_values(path, name, &tensors[name])?;
+    }
     let vb = VarBuilder::from_tensors(tensors, DType::F32, &Device::Cpu);
     let net = Net::new(config, vb).map_err(|e| shape_err(e.to_string()))?;
     let expected = expected_names(config);
@@ -108,6 +125,32 @@ pub fn net_from_tensors(
         return Err(shape_err(format!("unexpected tensors {extra:?}")));
     }
     Ok(net)
+}
+
+/// The largest weight magnitude accepted: trained predictors stay below 100;
+/// beyond this the network's activations overflow f32.
+pub const MAX_WEIGHT_MAGNITUDE: f32 = 1e4;
+
+fn check_values(path: &Path, name: &str, t: &Tensor) -> Result<(), WeightsError> {
+    let err = |msg: String| WeightsError::Values {
+        path: path.into(),
+        tensor: name.to_string(),
+        msg,
+    };
+    let values = t
+        .flatten_all()
+        .and_then(|f| f.to_vec1::<f32>())
+        .map_err(|e| err(e.to_string()))?;
+    if let Some((i, v)) = values
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !v.is_finite() || v.abs() > MAX_WEIGHT_MAGNITUDE)
+    {
+        return Err(err(format!(
+            "holds {v:e} at element {i} (weights must be finite and within ±{MAX_WEIGHT_MAGNITUDE:e})"
+        )));
+    }
+    Ok(())
 }
 
 fn expected_names(cfg: &ModelConfig) -> Vec<String> {
@@ -136,7 +179,7 @@ pub fn load_authors_pth(path: &Path) -> Result<LearnedModel, WeightsError> {
             source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
         });
     }
-    let bytes = std::fs::read(path).map_err(|e| WeightsError::Io {
+    let bytes = samosa_io::read_bytes(path, MAX_WEIGHTS_BYTES).map_err(|e| WeightsError::Io {
         path: path.into(),
         source: e,
     })?;
@@ -242,7 +285,7 @@ where
 
 /// Loads one of our `.safetensors` files, configured from its metadata.
 pub fn load_safetensors(path: &Path) -> Result<LearnedModel, WeightsError> {
-    let bytes = std::fs::read(path).map_err(|e| WeightsError::Io {
+    let bytes = samosa_io::read_bytes(path, MAX_WEIGHTS_BYTES).map_err(|e| WeightsError::Io {
         path: path.into(),
         source: e,
     })?;
@@ -335,7 +378,7 @@ pub fn save_safetensors(
 #[cfg(feature = "train")]
 /// The tensors of a `.safetensors` file, by name.
 pub fn load_tensors(path: &Path) -> Result<HashMap<String, Tensor>, WeightsError> {
-    let bytes = std::fs::read(path).map_err(|e| WeightsError::Io {
+    let bytes = samosa_io::read_bytes(path, MAX_WEIGHTS_BYTES).map_err(|e| WeightsError::Io {
         path: path.into(),
         source: e,
     })?;

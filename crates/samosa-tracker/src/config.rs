@@ -13,6 +13,9 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use tamb::TambConfig;
 
+/// The most bytes of a configuration file (a full one is about 4 KB).
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
 /// A tracking method: whose rules choose the mask and the memories.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Method {
@@ -349,9 +352,12 @@ pub enum ConfigError {
         /// One line per bad key: `key = value: allowed range`.
         problems: Vec<String>,
     },
-    /// `--method` and the preset's method differ.
-    #[error("--method {method} does not match preset '{preset}' (a {preset_method} preset)")]
+    /// The method asked for (by `--method`, `--set method=…` or a file's
+    /// `method`) and the preset's method differ.
+    #[error("{asked_by} {method} does not match preset '{preset}' (a {preset_method} preset)")]
     MethodMismatch {
+        /// Where the method was asked for: `--method`, `--set method=`, a file's `method =`.
+        asked_by: String,
         /// The method asked for.
         method: String,
         /// The preset asked for.
@@ -452,7 +458,7 @@ impl MethodConfig {
         let text = match file {
             Some(p) => Some((
                 p.display().to_string(),
-                std::fs::read_to_string(p).map_err(|e| ConfigError::Io {
+                samosa_io::read_text(p, MAX_CONFIG_BYTES).map_err(|e| ConfigError::Io {
                     path: p.into(),
                     source: e,
                 })?,
@@ -471,7 +477,7 @@ impl MethodConfig {
         file: Option<(&str, &str)>,
         overrides: &[String],
     ) -> Result<Self, ConfigError> {
-        let file_table = match file {
+        let mut file_table = match file {
             Some((name, text)) => {
                 let table: toml::Table =
                     toml::from_str(text).map_err(|e| ConfigError::Invalid {
@@ -482,19 +488,35 @@ impl MethodConfig {
             }
             None => None,
         };
-        let file_preset = file_table
-            .as_ref()
-            .and_then(|(_, t)| t.get("preset"))
-            .and_then(|v| v.as_str())
-            .map(str::to_string);
-        let preset_name = preset
-            .map(str::to_string)
-            .or(file_preset)
-            .unwrap_or_else(|| method.unwrap_or(Method::Samosa).name().to_string());
-        let base = Self::preset(&preset_name)?;
+        // `preset` and `method` choose the base configuration; they are not
+        // merged as values. The command line (`--preset`, `--method`, `--set`)
+        // beats the file; two command-line choices must agree.
+        let mut choice = BaseChoice::default();
+        if let Some((name, table)) = &mut file_table {
+            choice.take_file(name, table)?;
+        }
+        if let Some(p) = preset {
+            choice.command_line_preset(p, "--preset")?;
+        }
         if let Some(m) = method {
-            if m != base.method {
+            choice.command_line_method(m, "--method")?;
+        }
+        let mut patches = Vec::new();
+        for o in overrides {
+            let patch = parse_override(o)?;
+            let shown = format!("--set {}", shown_override(o));
+            match patch {
+                Override::Preset(p) => choice.command_line_preset(&p, &shown)?,
+                Override::Method(m) => choice.command_line_method(m, &shown)?,
+                Override::Value(v) => patches.push((shown, v)),
+            }
+        }
+        let preset_name = choice.preset_name();
+        let base = Self::preset(&preset_name)?;
+        if let Some((m, asked_by)) = &choice.method {
+            if *m != base.method {
                 return Err(ConfigError::MethodMismatch {
+                    asked_by: asked_by.clone(),
                     method: m.name().into(),
                     preset: preset_name,
                     preset_method: base.method.name().into(),
@@ -506,16 +528,19 @@ impl MethodConfig {
             merge(&mut value, toml::Value::Table(table));
             check(&value, &name)?;
         }
-        for o in overrides {
-            let patch = parse_override(o)?;
+        for (shown, patch) in patches {
             merge(&mut value, patch);
-            check(&value, &format!("--set {o}"))?;
+            check(&value, &shown)?;
         }
         let mut config: Self = check(&value, "the configuration")?;
         config.preset = preset_name;
         let mut sources = vec![format!("preset {}", config.preset)];
         sources.extend(file.map(|(name, _)| name.to_string()));
-        sources.extend(overrides.iter().map(|o| format!("--set {o}")));
+        sources.extend(
+            overrides
+                .iter()
+                .map(|o| format!("--set {}", shown_override(o))),
+        );
         config.validate_from(&format!("the configuration ({})", sources.join(", ")))?;
         Ok(config)
     }
@@ -598,11 +623,121 @@ fn check(value: &toml::Value, source_name: &str) -> Result<MethodConfig, ConfigE
         })
 }
 
+/// Where the preset and the method come from, as the sources are read.
+#[derive(Default)]
+struct BaseChoice {
+    /// (preset, where it was given); a command-line choice replaces a file's.
+    preset: Option<(String, String)>,
+    preset_from_command_line: bool,
+    /// (method, where it was asked for).
+    method: Option<(Method, String)>,
+    method_from_command_line: bool,
+}
+
+impl BaseChoice {
+    /// Takes `preset` and `method` out of a configuration file's table.
+    fn take_file(&mut self, name: &str, table: &mut toml::Table) -> Result<(), ConfigError> {
+        let invalid = |msg: String| ConfigError::Invalid {
+            source_name: name.to_string(),
+            msg,
+        };
+        if let Some(v) = table.remove("preset") {
+            let p = v
+                .as_str()
+                .ok_or_else(|| invalid(format!("preset = {v}: must be a preset's name")))?;
+            self.preset = Some((p.to_string(), name.to_string()));
+        }
+        if let Some(v) = table.remove("method") {
+            let m = v
+                .clone()
+                .try_into::<Method>()
+                .map_err(|_| invalid(format!("method = {v}: {}", method_names())))?;
+            self.method = Some((m, format!("{name}: method =")));
+        }
+        Ok(())
+    }
+
+    fn command_line_preset(&mut self, preset: &str, given_by: &str) -> Result<(), ConfigError> {
+        if let Some((earlier, by)) = self
+            .preset
+            .as_ref()
+            .filter(|_| self.preset_from_command_line)
+        {
+            if earlier != preset {
+                return Err(ConfigError::Invalid {
+                    source_name: given_by.to_string(),
+                    msg: format!("preset {preset} disagrees with {by} {earlier}"),
+                });
+            }
+        }
+        self.preset = Some((preset.to_string(), given_by.to_string()));
+        self.preset_from_command_line = true;
+        Ok(())
+    }
+
+    fn command_line_method(&mut self, method: Method, asked_by: &str) -> Result<(), ConfigError> {
+        if let Some((earlier, by)) = self
+            .method
+            .as_ref()
+            .filter(|_| self.method_from_command_line)
+        {
+            if *earlier != method {
+                return Err(ConfigError::Invalid {
+                    source_name: asked_by.to_string(),
+                    msg: format!(
+                        "method {} disagrees with {by} {}",
+                        method.name(),
+                        earlier.name()
+                    ),
+                });
+            }
+        }
+        self.method = Some((method, asked_by.to_string()));
+        self.method_from_command_line = true;
+        Ok(())
+    }
+
+    /// The preset given, else the method's own preset, else SAMOSA's.
+    fn preset_name(&self) -> String {
+        match (&self.preset, &self.method) {
+            (Some((p, _)), _) => p.clone(),
+            (None, Some((m, _))) => m.name().to_string(),
+            (None, None) => Method::Samosa.name().to_string(),
+        }
+    }
+}
+
+fn method_names() -> String {
+    format!(
+        "must be one of {}",
+        [Method::Sam21, Method::Samurai, Method::Samosa]
+            .map(|m| format!("\"{}\"", m.name()))
+            .join(", ")
+    )
+}
+
+/// An override as a user wrote it, cut for messages when it is long.
+fn shown_override(o: &str) -> String {
+    if o.chars().count() <= samosa_io::MAX_SHOWN_CHARS {
+        o.to_string()
+    } else {
+        samosa_io::quoted(o)
+    }
+}
+
+/// One `--set`: the preset, the method, or a value merged over the configuration.
+enum Override {
+    Preset(String),
+    Method(Method),
+    Value(toml::Value),
+}
+
 /// `a.b.c=value` as the table `{a = {b = {c = value}}}`; the value is TOML (a
-/// bare word that is not TOML is taken as a string).
-fn parse_override(o: &str) -> Result<toml::Value, ConfigError> {
+/// bare word that is not TOML is taken as a string, a number TOML cannot hold
+/// is an error). `preset=…` and `method=…` choose the base configuration.
+fn parse_override(o: &str) -> Result<Override, ConfigError> {
     let invalid = |msg: String| ConfigError::Invalid {
-        source_name: format!("--set {o}"),
+        source_name: format!("--set {}", shown_override(o)),
         msg,
     };
     let (key, raw) = o
@@ -621,13 +756,45 @@ fn parse_override(o: &str) -> Result<toml::Value, ConfigError> {
     let raw = raw.trim();
     let value = match toml::from_str::<toml::Table>(&format!("v = {raw}")) {
         Ok(mut t) => t.remove("v").expect("parsed"),
+        Err(_) if looks_numeric(raw) => {
+            return Err(invalid(format!(
+                "{} is not a number a configuration can hold (integers are at most {}, \
+                 every count has a range: see `samosa config`)",
+                samosa_io::quoted(raw),
+                i64::MAX
+            )))
+        }
         Err(_) => toml::Value::String(raw.to_string()),
     };
-    Ok(key.rsplit('.').fold(value, |inner, k| {
+    match key {
+        "preset" => {
+            let p = value
+                .as_str()
+                .ok_or_else(|| invalid("must be a preset's name".into()))?;
+            return Ok(Override::Preset(p.to_string()));
+        }
+        "method" => {
+            let m = value
+                .try_into::<Method>()
+                .map_err(|_| invalid(method_names()))?;
+            return Ok(Override::Method(m));
+        }
+        _ => {}
+    }
+    Ok(Override::Value(key.rsplit('.').fold(value, |inner, k| {
         let mut t = toml::Table::new();
         t.insert(k.to_string(), inner);
         toml::Value::Table(t)
-    }))
+    })))
+}
+
+/// Digits with an optional sign, point and exponent: a number, not a word.
+fn looks_numeric(raw: &str) -> bool {
+    let body = raw.trim_start_matches(['-', '+']);
+    body.starts_with(|c: char| c.is_ascii_digit())
+        && body
+            .chars()
+            .all(|c| c.is_ascii_digit() || matches!(c, '.' | 'e' | 'E' | '-' | '+' | '_'))
 }
 
 fn merge(base: &mut toml::Value, patch: toml::Value) {

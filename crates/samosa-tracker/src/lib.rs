@@ -53,7 +53,7 @@ pub use bank::{FrameRecord, MemoryBank};
 pub use config::{
     BoxConvention, CandidatesConfig, ConfigError, FirstFrameBox, HistoryRule, Method, MethodConfig,
     Modules, MotionBackend, MotionConfig, OutputConfig, PromptConfig, SamuraiConfig,
-    SelectionConfig, PRESETS,
+    SelectionConfig, MAX_CONFIG_BYTES, PRESETS,
 };
 pub use features::{binary_masks, pooled_features, pooled_features_with};
 pub use methods::{mask_policy, memory_policy, samosa_mask};

@@ -8,13 +8,19 @@
 //! | weights | `selection.alpha`, `beta_ar`, `beta_area`, `gamma`, `tamb.delta`, `epsilon`, `zeta` | finite, ≥ 0 |
 //! | bounds | `edrm.max_second_difference` | finite, > 0 |
 //! | logits | `min_obj_score_logits` | finite |
-//! | counts | `mp.context_len`, `edrm.prototype_len`, `tamb.candidates`, `num_memories`, `first_lag`, `min_frame` | ≥ 1 |
+//! | counts | `mp.context_len`, `edrm.prototype_len`, `tamb.candidates`, `num_memories` | 1 ..= 1000 (each is frames kept in memory) |
+//! | frame offsets | `tamb.first_lag`, `tamb.min_frame` | 1 ..= 10,000,000 |
 //!
 //! `samurai.memory.*` are checked as `tamb.*`; `samurai.stable_frames_threshold`
-//! may be 0 (the Kalman filter weighs in from the start).
+//! is a frame offset that may be 0 (the Kalman filter weighs in from the start).
 
 use crate::config::{ConfigError, MethodConfig};
 use tamb::TambConfig;
+
+/// The most frames a count may keep (memories, candidates, history, prototype).
+pub const MAX_KEPT: usize = 1000;
+/// The largest frame offset (`first_lag`, `min_frame`).
+pub const MAX_FRAME_OFFSET: usize = 10_000_000;
 
 struct Checker {
     problems: Vec<String>,
@@ -54,10 +60,10 @@ impl Checker {
             "must be a finite number",
         );
     }
-    fn count(&mut self, key: &str, v: usize) {
-        if v < 1 {
+    fn count(&mut self, key: &str, v: usize, max: usize) {
+        if !(1..=max).contains(&v) {
             self.problems
-                .push(format!("{key} = {v}: must be at least 1"));
+                .push(format!("{key} = {v}: must be in 1 ..= {max}"));
         }
     }
     fn tamb(&mut self, prefix: &str, t: &TambConfig) {
@@ -67,10 +73,18 @@ impl Checker {
         self.weight(&format!("{prefix}.delta"), t.delta);
         self.weight(&format!("{prefix}.epsilon"), t.epsilon);
         self.weight(&format!("{prefix}.zeta"), t.zeta);
-        self.count(&format!("{prefix}.candidates"), t.candidates);
-        self.count(&format!("{prefix}.num_memories"), t.num_memories);
-        self.count(&format!("{prefix}.first_lag"), t.first_lag);
-        self.count(&format!("{prefix}.min_frame"), t.min_frame);
+        self.count(&format!("{prefix}.candidates"), t.candidates, MAX_KEPT);
+        self.count(&format!("{prefix}.num_memories"), t.num_memories, MAX_KEPT);
+        self.count(
+            &format!("{prefix}.first_lag"),
+            t.first_lag,
+            MAX_FRAME_OFFSET,
+        );
+        self.count(
+            &format!("{prefix}.min_frame"),
+            t.min_frame,
+            MAX_FRAME_OFFSET,
+        );
     }
 }
 
@@ -88,7 +102,7 @@ impl MethodConfig {
             problems: Vec::new(),
         };
         c.finite("min_obj_score_logits", self.min_obj_score_logits);
-        c.count("mp.context_len", self.mp.context_len);
+        c.count("mp.context_len", self.mp.context_len, MAX_KEPT);
         c.unit("mp.clear_below_iou", self.mp.clear_below_iou);
         let s = &self.selection;
         c.weight("selection.alpha", s.alpha);
@@ -96,7 +110,7 @@ impl MethodConfig {
         c.weight("selection.beta_area", s.beta_area);
         c.weight("selection.gamma", s.gamma);
         let e = &self.edrm;
-        c.count("edrm.prototype_len", e.prototype_len);
+        c.count("edrm.prototype_len", e.prototype_len, MAX_KEPT);
         c.similarity("edrm.sigma_ar", e.sigma_ar);
         c.similarity("edrm.sigma_a", e.sigma_a);
         c.similarity("edrm.sigma_s", e.sigma_s);
@@ -118,6 +132,12 @@ impl MethodConfig {
             c.unit("samurai.kf_score_weight", w);
         }
         c.unit("samurai.stable_ious_threshold", m.stable_ious_threshold);
+        if m.stable_frames_threshold > MAX_FRAME_OFFSET {
+            c.problems.push(format!(
+                "samurai.stable_frames_threshold = {}: must be in 0 ..= {MAX_FRAME_OFFSET}",
+                m.stable_frames_threshold
+            ));
+        }
         c.tamb("samurai.memory", &m.memory);
         if c.problems.is_empty() {
             Ok(())

@@ -197,3 +197,80 @@ fn fuzz_method_configuration() {
     );
     assert_eq!(report.crashes, 0);
 }
+
+#[test]
+fn huge_counts_are_refused_with_their_range() {
+    for (o, expect) in [
+        (
+            "tamb.candidates=9223372036854775807",
+            "tamb.candidates = 9223372036854775807: must be in 1 ..= 1000",
+        ),
+        (
+            "tamb.num_memories=1000000000",
+            "tamb.num_memories = 1000000000: must be in 1 ..= 1000",
+        ),
+        (
+            "mp.context_len=100000",
+            "mp.context_len = 100000: must be in 1 ..= 1000",
+        ),
+        (
+            "tamb.min_frame=100000000",
+            "tamb.min_frame = 100000000: must be in 1 ..= 10000000",
+        ),
+    ] {
+        let e = set(&[o]).unwrap_err().to_string();
+        assert!(e.contains(expect), "{o}: {e}");
+    }
+    // beyond what TOML holds: said so, not "invalid type: string"
+    let e = set(&["tamb.candidates=9223372036854775808"])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("\"9223372036854775808\" is not a number a configuration can hold"),
+        "{e}"
+    );
+    // a 300-digit number is shown cut
+    let long = format!("tamb.candidates={}", "9".repeat(300));
+    let e = set(&[&long]).unwrap_err().to_string();
+    assert!(e.len() < 400 && e.contains("(300 characters)"), "{e}");
+}
+
+#[test]
+fn preset_and_method_through_set_choose_the_base() {
+    let c = MethodConfig::resolve_text(None, None, None, &["preset=samosa_b".into()]).unwrap();
+    assert_eq!(c.preset, "samosa_b");
+    assert_eq!(c, MethodConfig::preset("samosa_b").unwrap());
+    // --set method=samurai with preset samosa is refused as --method is
+    let e = set(&["method=samurai"]).unwrap_err().to_string();
+    assert_eq!(
+        e,
+        "--set method=samurai samurai does not match preset 'samosa' (a samosa preset)"
+    );
+    let c = MethodConfig::resolve_text(None, None, None, &["method=samurai".into()]).unwrap();
+    assert_eq!(c, MethodConfig::preset("samurai").unwrap());
+    let e = set(&["method=fast"]).unwrap_err().to_string();
+    assert!(
+        e.contains("must be one of \"sam2.1\", \"samurai\", \"samosa\""),
+        "{e}"
+    );
+    // two command-line choices must agree
+    let e = MethodConfig::resolve_text(None, Some("samosa"), None, &["preset=samosa_b".into()])
+        .unwrap_err()
+        .to_string();
+    assert_eq!(
+        e,
+        "--set preset=samosa_b: preset samosa_b disagrees with --preset samosa"
+    );
+    // a file's method is checked against its preset, and the command line beats the file
+    let file = Some(("a.toml", "preset = \"samosa\"\nmethod = \"samurai\"\n"));
+    let e = MethodConfig::resolve_text(None, None, file, &[])
+        .unwrap_err()
+        .to_string();
+    assert_eq!(
+        e,
+        "a.toml: method = samurai does not match preset 'samosa' (a samosa preset)"
+    );
+    let file = Some(("b.toml", "preset = \"samosa\"\n"));
+    let c = MethodConfig::resolve_text(None, None, file, &["preset=samosa_b".into()]).unwrap();
+    assert_eq!(c.preset, "samosa_b");
+}

@@ -10,6 +10,7 @@
 //! the same file; the folder's `config.toml` is written here, before any task
 //! starts, and every task checks its configuration against it.
 
+use crate::stdout::outln;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
@@ -222,7 +223,7 @@ fn job_file(results: &Path) -> PathBuf {
 
 fn read_job(results: &Path) -> Result<Option<JobFile>> {
     let path = job_file(results);
-    let text = match std::fs::read_to_string(&path) {
+    let text = match samosa_io::read_text(&path, 1 << 20) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
@@ -310,7 +311,7 @@ pub(super) fn run(a: SlurmArgs) -> Result<()> {
     job.root = a.run.data.root.clone();
     job.script = script.clone();
     let todo = plan.pending_total;
-    println!(
+    outln!(
         "wrote {}: {} tasks over {} sequences of {} ({todo} without a complete result), \
          method {} (preset {}); logs in {}",
         script.display(),
@@ -349,12 +350,12 @@ pub(super) fn run(a: SlurmArgs) -> Result<()> {
         }
         job.submitted.push(id.clone());
         write_job(&results, &job)?;
-        println!("submitted job {id} ({} tasks)", a.tasks);
+        outln!("submitted job {id} ({} tasks)", a.tasks);
     } else {
         write_job(&results, &job)?;
-        println!("submit it with: sbatch {}", script.display());
+        outln!("submit it with: sbatch {}", script.display());
     }
-    println!(
+    outln!(
         "follow it with: samosa eval status --dataset {} --root {} --results {}",
         a.run.data.dataset,
         shell_quote(&a.run.data.root.to_string_lossy()),
@@ -380,7 +381,7 @@ pub(super) fn status(a: StatusArgs) -> Result<()> {
         .collect();
     let format = ResultFormat::for_dataset(a.data.dataset);
     let (mut done_all, mut not_done) = (0usize, Vec::new());
-    println!(
+    outln!(
         "{}: {} sequences in {tasks} shards, results in {}",
         a.data.dataset,
         seqs.len(),
@@ -415,7 +416,7 @@ pub(super) fn status(a: StatusArgs) -> Result<()> {
         if !missing.is_empty() {
             line.push_str(&format!(", {} missing: {}", missing.len(), names(&missing)));
         }
-        println!("{line}");
+        outln!("{line}");
         done_all += done;
         if !partial.is_empty() || !missing.is_empty() {
             not_done.push(index);
@@ -423,7 +424,7 @@ pub(super) fn status(a: StatusArgs) -> Result<()> {
     }
     let left = seqs.len() - done_all;
     if left == 0 {
-        println!("all {} sequences done", seqs.len());
+        outln!("all {} sequences done", seqs.len());
         return Ok(());
     }
     let rerun = match job.as_ref() {

@@ -18,6 +18,7 @@ use super::multi_outputs::{ClipInfo, MultiSinks, OutLayout, OutputPaths};
 use super::track_loop::stop_on_ctrl_c;
 use super::{config_path, overlay_kind, Args, OutFormat};
 use crate::outputs::{Kind, Plan};
+use crate::stdout::outln;
 use anyhow::{bail, Context, Result};
 use image::RgbImage;
 use samosa_tracker::{parse_prompts, track_clip, PromptSpec};
@@ -209,17 +210,8 @@ impl Clip {
 }
 
 fn read_prompts(path: &Path) -> Result<Vec<PromptSpec>> {
-    let meta = std::fs::metadata(path).with_context(|| format!("--prompts {}", path.display()))?;
-    if meta.len() > MAX_PROMPTS_BYTES {
-        bail!(
-            "--prompts {}: {} bytes, more than a prompts file can need ({} MiB at most)",
-            path.display(),
-            meta.len(),
-            MAX_PROMPTS_BYTES >> 20
-        );
-    }
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text = samosa_io::read_text(path, MAX_PROMPTS_BYTES)
+        .with_context(|| format!("--prompts {}", path.display()))?;
     let mut prompts =
         parse_prompts(&text).with_context(|| format!("--prompts {}", path.display()))?;
     let dir = path.parent().unwrap_or(Path::new("."));
@@ -421,6 +413,6 @@ pub(super) fn run(args: Args) -> Result<()> {
         ))
         .into());
     }
-    println!("{written}");
+    outln!("{written}");
     Ok(())
 }
