@@ -3,6 +3,7 @@
 //! after the warm-up and at the end). The frames are looped, so a short clip
 //! measures a long run.
 
+use crate::stdout::outln;
 use crate::track::{Input, InputArgs};
 use crate::tracker_args::TrackerArgs;
 use anyhow::{Context, Result};
@@ -81,7 +82,7 @@ pub fn run(args: Args) -> Result<()> {
     bar.finish_and_clear();
     let part = |f: fn(&StepTimes) -> f64| median(timed.iter().map(f).collect());
     let total = part(|t| t.total());
-    println!(
+    outln!(
         "{} (preset {}), {}, {}, {} frames after {} warm-up frames; medians:",
         method.method.name(),
         method.preset,
@@ -101,23 +102,23 @@ pub fn run(args: Args) -> Result<()> {
         ("memory encoder", |t| t.memory_encoder),
         ("postprocess", |t| t.postprocess),
     ];
-    println!("| part | ms | share |\n|---|---:|---:|");
+    outln!("| part | ms | share |\n|---|---:|---:|");
     for (name, f) in rows {
         let v = part(f);
-        println!("| {name} | {:.1} | {:.1}% |", 1e3 * v, 100.0 * v / total);
+        outln!("| {name} | {:.1} | {:.1}% |", 1e3 * v, 100.0 * v / total);
     }
-    println!(
+    outln!(
         "| whole step | {:.1} | {:.2} frames/s |",
         1e3 * total,
         1.0 / total
     );
     let step_gflop = flops as f64 / timed.len() as f64 / 1e9;
-    println!(
+    outln!(
         "products per step: {step_gflop:.0} GFLOP, {:.0} GFLOP/s over the whole step",
         step_gflop / total
     );
     let end = memory_now(&tracker);
-    println!(
+    outln!(
         "memory after the {} warm-up frames: {}\nmemory after all {} frames:     {}",
         args.warmup,
         warm,
@@ -234,19 +235,19 @@ fn module_table(
         Ok(())
     })?;
     let total = enc.0 + attn.0 + dec.0 + mem.0;
-    println!(
+    outln!(
         "\nmodules on one more frame ({} memories, {} pointers):",
         memories.len(),
         pointers.len()
     );
-    println!("| module | ms | GFLOP | GFLOP/s | share |\n|---|---:|---:|---:|---:|");
+    outln!("| module | ms | GFLOP | GFLOP/s | share |\n|---|---:|---:|---:|---:|");
     for (name, (s, g)) in [
         ("image encoder", enc),
         ("memory attention", attn),
         ("mask decoder", dec),
         ("memory encoder", mem),
     ] {
-        println!(
+        outln!(
             "| {name} | {:.1} | {g:.1} | {:.0} | {:.1}% |",
             1e3 * s,
             g / s,

@@ -1,5 +1,6 @@
 //! `samosa convert`: a checkpoint (`.pt` as released) to `.safetensors`.
 
+use crate::stdout::outln;
 use anyhow::{Context, Result};
 use sam2::{Checkpoint, Sam2Config, Sam2VideoModel};
 use std::path::PathBuf;
@@ -28,7 +29,7 @@ pub fn run(args: Args) -> Result<()> {
     );
     ckpt.save_safetensors(&out)
         .with_context(|| format!("writing {}", out.display()))?;
-    println!(
+    outln!(
         "{} ({}, {} tensors) -> {}",
         args.input.display(),
         config.label(),

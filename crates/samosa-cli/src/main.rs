@@ -14,6 +14,7 @@ mod overlay;
 mod progress;
 mod replay;
 mod segment;
+mod stdout;
 mod track;
 // the frame loop's files, also used by the multi-object outputs (and their tests)
 use track::track_loop;

@@ -3,6 +3,7 @@
 use crate::device::DeviceArg;
 use crate::outputs::{Kind, Plan};
 use crate::overlay::{draw_overlay, mask_image};
+use crate::stdout::outln;
 use anyhow::{Context, Result};
 use sam2::{parse_variant, FramePrompt, PromptPoint, SegmentOptions};
 use sam2_decoder::PointLabel;
@@ -175,7 +176,7 @@ pub fn run(args: Args) -> Result<()> {
         std::fs::write(p, serde_json::to_string_pretty(&report)? + "\n")
             .with_context(|| format!("writing {}", p.display()))?;
     }
-    println!(
+    outln!(
         "mask {} ({} px, box {}), chosen {} with predicted IoU {:.3}, object score {:.3}",
         args.out.display(),
         res.mask.area(),

@@ -10,6 +10,7 @@ mod multi_outputs;
 pub(crate) mod track_loop;
 
 use crate::outputs::Kind;
+use crate::stdout::outln;
 use crate::tracker_args::TrackerArgs;
 use anyhow::{Context, Result};
 use sam2::FramePrompt;
@@ -313,7 +314,7 @@ pub fn run(args: Args) -> Result<()> {
         ))
         .into());
     }
-    println!("{written}");
+    outln!("{written}");
     Ok(())
 }
 

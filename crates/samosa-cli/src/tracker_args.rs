@@ -2,6 +2,7 @@
 //! checkpoint, the method and its configuration, the device.
 
 use crate::device::DeviceArg;
+use crate::stdout::out;
 use anyhow::{Context, Result};
 use sam2::{parse_variant, Sam2VideoModel};
 use samosa_tracker::{Method, MethodConfig, Tracker, TrackerConfig};
@@ -61,7 +62,7 @@ impl MethodArgs {
 
 /// `samosa config`: prints the effective configuration as TOML.
 pub fn print_config(args: MethodArgs) -> Result<()> {
-    print!("{}", args.resolve()?.to_toml());
+    out!("{}", args.resolve()?.to_toml());
     Ok(())
 }
 

@@ -8,6 +8,7 @@
 //! seconds, never while data is arriving. An existing file is verified too: a
 //! damaged one is fetched again instead of being "already there".
 
+use crate::stdout::outln;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use sam2::{checkpoint_info, parse_variant, Variant, CHECKPOINTS};
@@ -154,7 +155,7 @@ pub fn run(args: Args) -> Result<()> {
             if dest.exists() && !force {
                 match verify_checkpoint(&dest, v) {
                     Ok(()) => {
-                        println!(
+                        outln!(
                             "{} is already there and verified (use --force to download it again)",
                             dest.display()
                         );
@@ -171,7 +172,7 @@ pub fn run(args: Args) -> Result<()> {
             let bytes = download_from_any(&urls, &dest, true, stall, &|p: &Path| {
                 verify_checkpoint(p, v)
             })?;
-            println!("{} ({bytes} bytes, verified)", dest.display());
+            outln!("{} ({bytes} bytes, verified)", dest.display());
             Ok(())
         }
     }
