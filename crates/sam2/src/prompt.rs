@@ -116,7 +116,16 @@ impl FramePrompt {
                     b.w, b.h
                 )));
             }
-            if b.clip(w, h).area() <= 0.0 {
+            if b.x1() <= b.x || b.y1() <= b.y {
+                return Err(Sam2Error::InvalidPrompt(format!(
+                    "box {b} is too small to have an extent at its position (width {:?}, \
+                     height {:?} pixels)",
+                    b.w, b.h
+                )));
+            }
+            let inside = b.clip(w, h);
+            // width and height apart: the area of a tiny box underflows to 0
+            if inside.w <= 0.0 || inside.h <= 0.0 {
                 return Err(Sam2Error::InvalidPrompt(format!(
                     "box {b} lies outside the {width}x{height} image"
                 )));

@@ -11,6 +11,8 @@
 use std::fmt;
 use std::str::FromStr;
 
+use samosa_io::quoted;
+
 /// An axis-aligned box `[x, y, w, h]` with top-left origin.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct BBox {
@@ -305,24 +307,29 @@ impl FromStr for BBox {
             .collect();
         if parts.len() != 4 {
             return Err(ParseBoxError(format!(
-                "expected 4 numbers x,y,w,h, found {} in {s:?}",
-                parts.len()
+                "expected 4 numbers x,y,w,h, found {} in {}",
+                parts.len(),
+                quoted(s)
             )));
         }
         let mut v = [0f64; 4];
         for (i, p) in parts.iter().enumerate() {
-            let n: f64 = p
-                .trim()
-                .parse()
-                .map_err(|_| ParseBoxError(format!("{p:?} is not a number (in {s:?})")))?;
+            let n: f64 = p.trim().parse().map_err(|_| {
+                ParseBoxError(format!("{} is not a number (in {})", quoted(p), quoted(s)))
+            })?;
             if !n.is_finite() {
                 return Err(ParseBoxError(format!(
-                    "{p:?} is not a finite number (in {s:?})"
+                    "{} is not a finite number (in {})",
+                    quoted(p),
+                    quoted(s)
                 )));
             }
             if n.abs() > MAX_PARSED_COORDINATE {
                 return Err(ParseBoxError(format!(
-                    "{p:?} is out of range: coordinates and sizes beyond ±1e7 pixels are refused (in {s:?})"
+                    "{} is out of range: coordinates and sizes beyond ±1e7 pixels are refused \
+                     (in {})",
+                    quoted(p),
+                    quoted(s)
                 )));
             }
             v[i] = n;
@@ -332,9 +339,13 @@ impl FromStr for BBox {
 }
 
 impl fmt::Display for BBox {
-    /// `x,y,w,h` with up to 4 decimals, trailing zeros trimmed.
+    /// `x,y,w,h` with up to 4 decimals, trailing zeros trimmed; a value
+    /// that would round to 0 but is not is written in full (`1e-300`).
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let g = |v: f64| {
+            if v != 0.0 && v.abs() < 5e-5 {
+                return format!("{v:?}");
+            }
             let s = format!("{v:.4}");
             let s = s.trim_end_matches('0').trim_end_matches('.').to_string();
             if s == "-0" {
