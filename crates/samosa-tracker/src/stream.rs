@@ -122,6 +122,16 @@ pub enum FeatureMap {
 /// `[first x, first y, last x, last y]` pixel indices of a mask.
 pub type PixelBox = [u32; 4];
 
+/// The largest side of a stream's frames.
+pub const MAX_IMAGE_SIDE: u32 = 16_384;
+/// The most pixels of a stream's frames.
+pub const MAX_IMAGE_PIXELS: u64 = 1 << 28;
+/// The largest model input size (SAM 2.1 and EdgeTAM use 1024); mask and
+/// feature grids are at most the model size and the mask grid.
+pub const MAX_MODEL_SIZE: usize = 4096;
+/// The most channels of a feature map (SAM 2.1: 256).
+pub const MAX_FEATURE_DIM: usize = 1024;
+
 /// One frame of a stream.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -184,7 +194,7 @@ pub fn rle_decode(runs: &[usize], len: usize) -> Option<Vec<bool>> {
     let mut bits = Vec::with_capacity(len);
     let mut value = false;
     for &n in runs {
-        if bits.len() + n > len {
+        if n > len - bits.len() {
             return None;
         }
         bits.extend(std::iter::repeat_n(value, n));
@@ -230,6 +240,25 @@ impl StreamHeader {
             return Err(bad(
                 "mask, feature sizes and dimension must be positive".into()
             ));
+        }
+        // Replay allocates frame-size, model-size and feature-size buffers:
+        // sizes beyond any model are refused before anything is allocated.
+        let [w, h] = self.image_size;
+        if w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE || w as u64 * h as u64 > MAX_IMAGE_PIXELS {
+            return Err(bad(format!(
+                "image_size {w}x{h} is beyond {MAX_IMAGE_SIDE} pixels a side or \
+                 {MAX_IMAGE_PIXELS} pixels"
+            )));
+        }
+        for (name, v, max) in [
+            ("model_size", self.model_size, MAX_MODEL_SIZE),
+            ("mask_size", self.mask_size, self.model_size),
+            ("feature_size", self.feature_size, self.mask_size),
+            ("feature_dim", self.feature_dim, MAX_FEATURE_DIM),
+        ] {
+            if v > max {
+                return Err(bad(format!("{name} {v} is beyond {max}")));
+            }
         }
         if let Some((i, v)) = self
             .palette
@@ -357,6 +386,33 @@ impl StreamFrame {
         }
         Ok(())
     }
+
+    /// Checks the recorded boxes against the header's sizes: each box's last
+    /// pixel at or after its first, inside the model grid (`boxes`) or the
+    /// frame (`frame_boxes`).
+    pub fn validate_boxes(&self, header: &StreamHeader) -> Result<(), StreamError> {
+        let model = header.model_size.min(u32::MAX as usize) as u32;
+        let [w, h] = header.image_size;
+        for (name, boxes, (w, h)) in [
+            ("boxes", &self.boxes, (model, model)),
+            ("frame_boxes", &self.frame_boxes, (w, h)),
+        ] {
+            for (i, b) in boxes.iter().flatten().enumerate() {
+                let Some([x0, y0, x1, y1]) = b else { continue };
+                if x1 < x0 || y1 < y0 || *x1 >= w || *y1 >= h {
+                    return Err(StreamError::Invalid {
+                        frame: self.frame,
+                        msg: format!(
+                            "{name}[{i}] = {:?} is not [first x, first y, last x, last y] \
+                             inside {w}x{h}",
+                            [x0, y0, x1, y1]
+                        ),
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Parses a whole stream (JSON lines; blank lines are skipped).
@@ -391,6 +447,7 @@ pub fn parse_stream(text: &str) -> Result<(StreamHeader, Vec<StreamFrame>), Stre
             });
         }
         f.validate()?;
+        f.validate_boxes(&header)?;
         frames.push(f);
     }
     Ok((header, frames))
