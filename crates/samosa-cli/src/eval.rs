@@ -4,6 +4,7 @@
 mod run_loop;
 mod slurm;
 
+use crate::outputs::{Kind, Plan};
 use crate::stdout::{out, outln};
 use std::path::{Path, PathBuf};
 
@@ -175,16 +176,33 @@ fn load(data: &DatasetArgs) -> Result<Vec<samosa_datasets::Sequence>> {
 /// another shard's) run must use the configuration the folder was started with.
 fn check_config(dir: &Path, tracker: &TrackerArgs) -> Result<()> {
     let path = dir.join("config.toml");
-    let Ok(existing) = samosa_io::read_text(&path, samosa_tracker::MAX_CONFIG_BYTES) else {
-        return Ok(());
+    let existing = match samosa_io::read_text(&path, samosa_tracker::MAX_CONFIG_BYTES) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
     };
-    let ours = tracker.method_config()?.to_toml();
-    // A prefix of ours (even empty) is another shard writing the same file right now.
-    if !ours.starts_with(&existing) {
+    // written whole (renamed into place), so an empty or cut file is damage
+    if existing.trim().is_empty() {
         bail!(
-            "{} holds results of another method configuration ({} differs from this run's; \
-             `samosa config` with the same options prints this run's). \
-             Use another --results folder, or delete that one to start over.",
+            "{} is empty (a write cut off, e.g. by a full disk): the folder's results cannot be \
+             told apart from another configuration's. Delete it only if every result there \
+             comes from this run's options.",
+            path.display()
+        );
+    }
+    let ours = tracker.config_text()?;
+    if ours != existing {
+        let first = ours
+            .lines()
+            .zip(existing.lines().chain(std::iter::repeat("(nothing)")))
+            .enumerate()
+            .find(|(_, (a, b))| a != b)
+            .map(|(i, (a, b))| format!("; line {}: this run's `{a}`, the folder's `{b}`", i + 1))
+            .unwrap_or_default();
+        bail!(
+            "{} holds results of another configuration (checkpoint, hole filling or method: \
+             {} differs from this run's{first}). Use another --results folder, or delete that \
+             one to start over.",
             dir.display(),
             path.display()
         );
@@ -309,6 +327,17 @@ fn check_result_names(results: &[(String, PathBuf)]) -> Result<()> {
 }
 
 fn score(a: ScoreArgs) -> Result<()> {
+    let mut plan = Plan::new()
+        .output_opt("--json", a.json.as_deref(), Kind::File)
+        .output_opt("--plots", a.plots.as_deref(), Kind::Folder)
+        .input("--root", Some(&a.data.root))
+        .input_folder("--root", &a.data.root);
+    for (name, dir) in &a.results {
+        plan = plan
+            .input(&format!("--results {name}="), Some(dir))
+            .input_folder(&format!("--results {name}="), dir);
+    }
+    plan.check()?;
     let seqs = load(&a.data)?;
     let mut opts = ScoreOptions::for_dataset(a.data.dataset);
     opts.split = a.split;
@@ -385,8 +414,11 @@ fn score(a: ScoreArgs) -> Result<()> {
         if let (Some(note), Some(obj)) = (&attributes_note, doc.as_object_mut()) {
             obj.insert("attributes_note".into(), note.clone().into());
         }
-        std::fs::write(path, serde_json::to_string_pretty(&doc)? + "\n")
-            .with_context(|| format!("writing {}", path.display()))?;
+        samosa_io::write_atomic(
+            path,
+            (serde_json::to_string_pretty(&doc)? + "\n").as_bytes(),
+        )
+        .with_context(|| format!("writing {}", path.display()))?;
         eprintln!("wrote {}", path.display());
     }
     if let Some(dir) = &a.plots {
@@ -453,6 +485,13 @@ fn split(a: SplitArgs) -> Result<()> {
 }
 
 fn trackingnet_zip(a: ZipArgs) -> Result<()> {
+    Plan::new()
+        .output("--out", &a.out, Kind::File)
+        .input("--root", Some(&a.root))
+        .input_folder("--root", &a.root)
+        .input("--results", Some(&a.results))
+        .input_folder("--results", &a.results)
+        .check()?;
     let seqs = load_dataset(DatasetFormat::TrackingNet, &a.root)
         .with_context(|| format!("loading TrackingNet from {}", a.root.display()))?;
     let n = samosa_eval::write_trackingnet_submission(&seqs, &a.results, &a.out)?;

@@ -2,8 +2,10 @@
 //! command will write is validated (not a folder where a file goes, not a file
 //! where a folder goes, no parent that is a file, no two outputs on one path)
 //! and none of them may be one of the command's inputs (the ground truth, the
-//! frames, the checkpoint, the configuration file), so that a bad option fails
-//! before an existing output is emptied or an input is overwritten.
+//! frames or a frame of the frames folder, the checkpoint, the configuration
+//! file, the prompts and the masks they name, the motion-predictor weights, a
+//! candidate stream, result folders), so that a bad option fails before an
+//! existing output is emptied or an input is overwritten.
 
 use anyhow::{bail, Result};
 use std::path::{Component, Path, PathBuf};
@@ -21,7 +23,8 @@ pub enum Kind {
 #[derive(Default)]
 pub struct Plan {
     outputs: Vec<(String, PathBuf, Kind)>,
-    inputs: Vec<(String, PathBuf)>,
+    /// (option, path, whether every file inside the folder is an input).
+    inputs: Vec<(String, PathBuf, bool)>,
 }
 
 /// `path` made absolute and free of `.`/`..`, with symbolic links of the
@@ -90,8 +93,16 @@ impl Plan {
     /// no output folder may be it).
     pub fn input(mut self, flag: &str, path: Option<&Path>) -> Self {
         if let Some(p) = path {
-            self.inputs.push((flag.to_string(), p.to_path_buf()));
+            self.inputs.push((flag.to_string(), p.to_path_buf(), false));
         }
+        self
+    }
+
+    /// A folder whose every file the command reads (a results folder, a
+    /// dataset root): no output may replace a file anywhere inside it.
+    pub fn input_folder(mut self, flag: &str, dir: &Path) -> Self {
+        self.inputs
+            .push((flag.to_string(), dir.to_path_buf(), true));
         self
     }
 
@@ -112,12 +123,25 @@ impl Plan {
                     );
                 }
             }
-            for (iflag, ipath) in &self.inputs {
-                if normalized(ipath) == outs[i] {
+            for (iflag, ipath, contents) in &self.inputs {
+                let input = normalized(ipath);
+                if input == outs[i] {
                     bail!(
                         "{flag} {} is the input {iflag} {}: writing it would overwrite the input; \
                          choose another output path",
                         path.display(),
+                        ipath.display()
+                    );
+                }
+                // a file written into an input folder must not replace a frame
+                // of it (or any file of a folder read whole)
+                let replaces = outs[i].is_file() && (*contents || is_frame_file(&outs[i]));
+                if outs[i].starts_with(&input) && input.is_dir() && replaces {
+                    bail!(
+                        "{flag} {} is a {} of the input {iflag} {}: writing it would overwrite \
+                         the input; choose another output path",
+                        path.display(),
+                        if *contents { "file" } else { "frame" },
                         ipath.display()
                     );
                 }
@@ -211,6 +235,15 @@ fn file_like_extension(path: &Path) -> Option<String> {
     FILE_EXTENSIONS.contains(&ext.as_str()).then_some(ext)
 }
 
+/// An existing image file (what a folder of frames holds).
+fn is_frame_file(path: &Path) -> bool {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    matches!(ext.as_deref(), Some("jpg" | "jpeg" | "png"))
+}
+
 /// Root writes read-only files anyway; only a non-root user is refused them.
 fn running_as_root() -> bool {
     #[cfg(unix)]
@@ -264,6 +297,29 @@ mod tests {
             e.contains("--out") && e.contains("--init-gt") && e.contains("overwrite"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_frame_of_an_input_folder_is_refused_other_files_are_not() {
+        let d = tmp("frames");
+        let frames = d.join("img");
+        std::fs::create_dir_all(&frames).unwrap();
+        std::fs::write(frames.join("0001.jpg"), "x").unwrap();
+        std::fs::write(frames.join("boxes.txt"), "old").unwrap();
+        let e = Plan::new()
+            .output("--out", &frames.join("0001.jpg"), Kind::File)
+            .input("--frames", Some(&frames))
+            .check()
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("is a frame of the input --frames"), "{e}");
+        // a results file beside the frames may be replaced (`--frames .`)
+        Plan::new()
+            .output("--out", &frames.join("boxes.txt"), Kind::File)
+            .output("--masks", &frames.join("masks"), Kind::Folder)
+            .input("--frames", Some(&frames))
+            .check()
+            .unwrap();
     }
 
     #[test]

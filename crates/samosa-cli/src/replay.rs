@@ -5,6 +5,7 @@
 //! the keys of `tools/published_replay.py`, which runs the published code on the
 //! same stream.
 
+use crate::outputs::{Kind, Plan};
 use crate::stdout::outln;
 use crate::tracker_args::MethodArgs;
 use anyhow::{Context, Result};
@@ -30,6 +31,12 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     let method = args.method.resolve()?;
+    Plan::new()
+        .output("--decisions", &args.decisions, Kind::File)
+        .input("--stream", Some(&args.stream))
+        .input("--config", args.method.config.as_deref())
+        .input("mp.weights", method.mp.weights.as_deref())
+        .check()?;
     let text = samosa_io::read_text(&args.stream, MAX_STREAM_BYTES)
         .with_context(|| format!("--stream {}", args.stream.display()))?;
     let (header, frames) =
@@ -48,8 +55,9 @@ pub fn run(args: Args) -> Result<()> {
     {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
+    // renamed into place when complete: a failed replay leaves an older file as it was
     let mut out = std::io::BufWriter::new(
-        std::fs::File::create(&args.decisions)
+        samosa_io::PartialFile::create(&args.decisions)
             .with_context(|| format!("creating {}", args.decisions.display()))?,
     );
     for f in &frames {
@@ -58,7 +66,10 @@ pub fn run(args: Args) -> Result<()> {
             .with_context(|| format!("{}", args.stream.display()))?;
         writeln!(out, "{}", serde_json::to_string(&d)?)?;
     }
-    out.flush()?;
+    out.into_inner()
+        .map_err(|e| e.into_error())
+        .and_then(samosa_io::PartialFile::commit)
+        .with_context(|| format!("writing {}", args.decisions.display()))?;
     outln!(
         "{} frames replayed ({}, preset {}) -> {}",
         frames.len(),

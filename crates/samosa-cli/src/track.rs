@@ -232,6 +232,7 @@ pub fn run(args: Args) -> Result<()> {
         .input("--video", args.input.video.as_deref())
         .input("--checkpoint", Some(&args.tracker.checkpoint))
         .input("--config", args.tracker.method.config.as_deref())
+        .input("mp.weights", method.mp.weights.as_deref())
         .check()?;
     let Input {
         path: input,
@@ -267,13 +268,13 @@ pub fn run(args: Args) -> Result<()> {
         stream,
         args.logits_out.as_deref(),
     )?;
-    args.tracker.write_config(&config_echo)?;
     let bar = crate::progress::Progress::new(
         &input.display().to_string(),
         "frames",
         total.map(|t| t as u64),
     );
     let started = std::time::Instant::now();
+    let mut echo = None;
     let outcome = track_loop::track_frames(
         &mut tracker,
         source.as_mut(),
@@ -282,6 +283,10 @@ pub fn run(args: Args) -> Result<()> {
         sinks,
         stop,
         |r| {
+            // the echo describes the files written, so it comes with the first frame
+            if echo.is_none() {
+                echo = Some(args.tracker.write_config(&config_echo));
+            }
             bar.set_message(format!("object score {:+.2}", r.object_score_logit));
             bar.inc();
         },
@@ -289,9 +294,11 @@ pub fn run(args: Args) -> Result<()> {
     let seconds = started.elapsed().as_secs_f64();
     bar.finish();
     let outcome = outcome?;
+    if let Some(written) = echo {
+        written?;
+    }
+    // nothing was written: an older --out is as it was
     if outcome.frames == 0 {
-        std::fs::remove_file(&args.out).ok();
-        std::fs::remove_file(&config_echo).ok();
         if outcome.interrupted {
             return Err(crate::Interrupted("interrupted before the first frame".into()).into());
         }

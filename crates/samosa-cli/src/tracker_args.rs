@@ -100,6 +100,16 @@ pub struct TrackerArgs {
     pub precision: Option<PrecisionArg>,
 }
 
+/// The reference's hole filling: holes of up to this many low-res pixels.
+const FILL_HOLE_AREA: usize = 8;
+
+/// FNV-1a, 64 bits: a checkpoint's identity, not a checksum against tampering.
+fn fnv1a64(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
 /// The seed of `--checkpoint seeded:<variant>` (the parity tests' and fixtures' seed).
 pub const DEFAULT_WEIGHT_SEED: u64 = 2024;
 
@@ -267,7 +277,11 @@ impl TrackerArgs {
         num_frames: Option<usize>,
     ) -> Result<Tracker<'m>> {
         let config = TrackerConfig {
-            fill_hole_area: if self.no_fill_holes { 0 } else { 8 },
+            fill_hole_area: if self.no_fill_holes {
+                0
+            } else {
+                FILL_HOLE_AREA
+            },
             num_frames,
             ..TrackerConfig::default()
         };
@@ -280,11 +294,56 @@ impl TrackerArgs {
         self.write_config(&dir.join("config.toml"))
     }
 
-    /// Writes the effective configuration to `path`.
+    /// Writes [`Self::config_text`] to `path` (whole or not at all).
     pub fn write_config(&self, path: &Path) -> Result<()> {
-        self.method_config()?
-            .write_toml(path)
+        samosa_io::write_atomic(path, self.config_text()?.as_bytes())
             .with_context(|| format!("writing {}", path.display()))
+    }
+
+    /// The echoed configuration: what else changes the results, as comment
+    /// lines (the checkpoint's identity, hole filling), then the method
+    /// configuration with its precision. Still a configuration file for
+    /// `--config`; a results folder's must equal a resumed run's.
+    pub fn config_text(&self) -> Result<String> {
+        Ok(format!(
+            "# checkpoint: {}\n# mask holes filled: {}\n{}",
+            self.checkpoint_identity()?,
+            if self.no_fill_holes {
+                "no (--no-fill-holes)".to_string()
+            } else {
+                format!("up to {FILL_HOLE_AREA} low-res pixels")
+            },
+            self.method_config()?.to_toml()
+        ))
+    }
+
+    /// The checkpoint as results depend on it: `seeded:<variant>:<seed>`, or
+    /// the file's name, size and a hash of its first 4 MiB (enough to tell
+    /// two checkpoints apart without reading a gigabyte).
+    pub fn checkpoint_identity(&self) -> Result<String> {
+        if let Some((variant, seed)) = seeded_checkpoint(&self.checkpoint)? {
+            return Ok(format!("seeded:{}:{seed}", variant.name()));
+        }
+        let variant = match &self.variant {
+            Some(v) => Some(parse_variant(v).with_context(|| format!("--variant {v:?}"))?),
+            None => None,
+        };
+        let (path, _) = crate::weights::resolve_checkpoint(&self.checkpoint, variant)?;
+        let name = path.file_name().map_or_else(
+            || path.display().to_string(),
+            |n| n.to_string_lossy().into(),
+        );
+        let Ok(file) = std::fs::File::open(&path) else {
+            return Ok(format!("{name} (not there yet)"));
+        };
+        let size = file.metadata().map(|m| m.len()).unwrap_or(0);
+        let mut head = Vec::new();
+        std::io::Read::read_to_end(&mut std::io::Read::take(file, 4 << 20), &mut head)
+            .with_context(|| format!("reading {}", path.display()))?;
+        Ok(format!(
+            "{name}, {size} bytes, fnv1a-64 of the first 4 MiB {:016x}",
+            fnv1a64(&head)
+        ))
     }
 }
 

@@ -1,7 +1,8 @@
-//! Ctrl-C during `samosa track`: the current frame is finished, every file is
-//! closed (the GIF overlay has its trailer and decodes), the box file has one
-//! line per frame tracked, and the exit status is 130. The checkpoint has every
-//! tensor of the tiny variant (zeros).
+//! Ctrl-C (SIGINT) or SIGTERM (a scheduler's stop) during `samosa track`: the
+//! current frame is finished, every file is closed (the GIF overlay has its
+//! trailer, decodes and is renamed into place), the box file has one line per
+//! frame tracked, and the exit status is 130. The checkpoint has every tensor
+//! of the tiny variant (zeros).
 
 #![cfg(unix)]
 
@@ -15,7 +16,16 @@ const DEMO: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/demo/bedro
 
 #[test]
 fn ctrl_c_leaves_a_valid_gif_and_exits_130() {
-    let d = std::env::temp_dir().join(format!("samosa-ctrl-c-{}", std::process::id()));
+    stopped_by("INT");
+}
+
+#[test]
+fn sigterm_is_handled_as_ctrl_c() {
+    stopped_by("TERM");
+}
+
+fn stopped_by(signal: &str) {
+    let d = std::env::temp_dir().join(format!("samosa-ctrl-c-{signal}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     let ckpt = d.join("tiny.safetensors");
@@ -46,7 +56,7 @@ fn ctrl_c_leaves_a_valid_gif_and_exits_130() {
         std::thread::sleep(Duration::from_millis(50));
     }
     let kill = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
+        .args([&format!("-{signal}"), &child.id().to_string()])
         .status()
         .unwrap();
     assert!(kill.success());
@@ -55,6 +65,8 @@ fn ctrl_c_leaves_a_valid_gif_and_exits_130() {
     assert_eq!(o.status.code(), Some(130), "{err}");
     assert!(err.contains("interrupted"), "{err}");
     let lines = std::fs::read_to_string(&out).unwrap().lines().count();
+    assert!(!d.join("overlay.gif.partial").exists());
+    assert!(d.join("boxes.config.toml").is_file());
     assert!((1..24).contains(&lines), "{lines} lines");
     let bytes = std::fs::read(&gif).unwrap();
     assert_eq!(bytes.last(), Some(&0x3B), "the GIF has no trailer");

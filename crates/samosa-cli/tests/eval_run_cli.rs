@@ -93,16 +93,74 @@ fn complete_results_are_skipped_and_other_configurations_refused() {
     let (ok, _, err) = run_otb(&res, &["--max-frames", "5"]);
     assert!(!ok);
     assert!(
-        err.contains("another method configuration") && err.contains("config.toml"),
+        err.contains("another configuration") && err.contains("config.toml"),
         "{err}"
     );
     // a complete shard of another configuration is refused too, not "nothing to do"
     let (ok, _, err) = run_otb(&res, &["--shard", "0/2"]);
-    assert!(!ok && err.contains("another method configuration"), "{err}");
+    assert!(!ok && err.contains("another configuration"), "{err}");
     // the shard holding only Couple is complete too
     std::fs::remove_file(res.join("config.toml")).unwrap();
     let (ok, out, _) = run_otb(&res, &["--shard", "0/2"]);
     assert!(ok && out.contains("all 1 sequences of shard 0/2"), "{out}");
+}
+
+/// The folder's `config.toml` records what changes results besides the
+/// method (the checkpoint's identity, hole filling): another seed of the
+/// seeded weights, or --no-fill-holes toggled, is refused; an empty one (a
+/// full disk) is damage, not "no configuration".
+#[test]
+fn checkpoint_and_hole_filling_are_part_of_the_configuration() {
+    let t = scratch("identity");
+    let res = t.join("res");
+    let otb = data("sequences/otb");
+    let run = |cmd: &str, extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            cmd,
+            "--dataset",
+            "otb",
+            "--root",
+            otb.to_str().unwrap(),
+            "--results",
+            res.to_str().unwrap(),
+            "--max-frames",
+            "3",
+        ];
+        if cmd == "slurm" {
+            args.extend_from_slice(&["--tasks", "1"]);
+        }
+        args.extend_from_slice(extra);
+        samosa(&args)
+    };
+    // eval slurm writes config.toml without running a model
+    let (ok, _, err) = run("slurm", &["--checkpoint", "seeded:tiny"]);
+    assert!(ok, "{err}");
+    let config = std::fs::read_to_string(res.join("config.toml")).unwrap();
+    assert!(
+        config.starts_with("# checkpoint: seeded:tiny:2024\n# mask holes filled: up to 8"),
+        "{config}"
+    );
+    for (extra, differs) in [
+        (
+            &["--checkpoint", "seeded:tiny:7"][..],
+            "# checkpoint: seeded:tiny:7",
+        ),
+        (
+            &["--checkpoint", "seeded:tiny", "--no-fill-holes"],
+            "# mask holes filled: no",
+        ),
+    ] {
+        let (ok, _, err) = run("run", extra);
+        assert!(!ok, "{extra:?}");
+        assert!(
+            err.contains("another configuration") && err.contains(differs),
+            "{extra:?}: {err}"
+        );
+    }
+    std::fs::write(res.join("config.toml"), "").unwrap();
+    let (ok, _, err) = run("run", &["--checkpoint", "seeded:tiny"]);
+    assert!(!ok && err.contains("config.toml is empty"), "{err}");
 }
 
 /// `eval slurm` without `--submit` (no Slurm needed): the script runs this

@@ -45,7 +45,9 @@ pub fn write_trackingnet_submission(
         path: zip_path.display().to_string(),
         message: e.to_string(),
     };
-    let file = std::fs::File::create(zip_path).map_err(|e| werr(&e))?;
+    // written beside and renamed when complete: a short result leaves an
+    // existing zip as it was
+    let file = samosa_io::PartialFile::create(zip_path).map_err(|e| werr(&e))?;
     let mut zip = zip::ZipWriter::new(file);
     let opts = zip::write::SimpleFileOptions::default()
         .compression_method(zip::CompressionMethod::Deflated);
@@ -63,6 +65,9 @@ pub fn write_trackingnet_submission(
         zip.write_all(format_result(&boxes, ResultFormat::Txt).as_bytes())
             .map_err(|e| werr(&e))?;
     }
-    zip.finish().map_err(|e| werr(&e))?;
+    zip.finish()
+        .map_err(|e| werr(&e))?
+        .commit()
+        .map_err(|e| werr(&e))?;
     Ok(seqs.len())
 }

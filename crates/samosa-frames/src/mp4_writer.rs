@@ -8,7 +8,7 @@
 //! has exactly the frames given. 4:2:0 needs even sizes: an odd last column or
 //! row is repeated once.
 
-use std::fs::File;
+use samosa_io::PartialFile;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
@@ -29,8 +29,8 @@ const TIMESCALE: u32 = 90_000;
 pub struct H264Mp4Writer {
     path: PathBuf,
     fps: f64,
-    file: Option<BufWriter<File>>,
-    mp4: Option<Mp4Writer<BufWriter<File>>>,
+    file: Option<BufWriter<PartialFile>>,
+    mp4: Option<Mp4Writer<BufWriter<PartialFile>>>,
     encoder: Option<Encoder>,
     /// The first frame's size; the coded size is this rounded up to even.
     size: Option<(u32, u32)>,
@@ -60,7 +60,8 @@ fn even_sized(image: &RgbImage) -> std::borrow::Cow<'_, RgbImage> {
 }
 
 impl H264Mp4Writer {
-    /// Creates `path` (replacing it) for frames shown at `fps` frames a second.
+    /// Creates `path` for frames shown at `fps` frames a second; the video is
+    /// written as `path.partial` and replaces `path` when finished.
     pub fn create(path: &Path, fps: f64) -> Result<Self, FrameError> {
         if !(fps.is_finite() && (0.1..=1000.0).contains(&fps)) {
             return Err(video_err(
@@ -68,7 +69,7 @@ impl H264Mp4Writer {
                 format!("{fps} frames/s is not a frame rate (0.1 to 1000)"),
             ));
         }
-        let file = File::create(path).map_err(|e| FrameError::io(path, e))?;
+        let file = PartialFile::create(path).map_err(|e| FrameError::io(path, e))?;
         Ok(Self {
             path: path.to_path_buf(),
             fps,
@@ -220,16 +221,18 @@ impl H264Mp4Writer {
                 let file = mp4.into_writer();
                 file.into_inner()
                     .map_err(|e| e.into_error())
-                    .and_then(|f| f.sync_all())
+                    .and_then(PartialFile::commit)
                     .map_err(|e| FrameError::io(&path, e))?;
             }
-            None => {
-                drop(self.file);
-                std::fs::remove_file(&path).ok();
-            }
+            // dropped: the temporary file is removed
+            None => drop(self.file),
         }
         Ok(())
     }
+
+    /// Stops without writing the video: its temporary file is removed and an
+    /// older file at the path is left as it was.
+    pub fn discard(self) {}
 }
 
 #[cfg(test)]

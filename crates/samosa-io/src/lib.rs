@@ -7,12 +7,16 @@
 //! `<(…)`) is read, but never past the cap, so no input makes the process
 //! read until memory runs out. Errors are `std::io::Error`s whose message
 //! says what was wrong, for each caller to name the file.
+//!
+//! Outputs are written the other way round: under a temporary name, renamed
+//! into place when complete ([`PartialFile`], [`write_atomic`]).
 
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
-use std::io::{Error, ErrorKind, Read};
-use std::path::Path;
+use std::fs::File;
+use std::io::{Error, ErrorKind, Read, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
 
 /// What the path is, in words, for a file that is neither regular nor a folder.
 fn kind_of(meta: &std::fs::Metadata) -> &'static str {
@@ -120,6 +124,89 @@ pub fn read_text(path: &Path, limit: u64) -> Result<String, Error> {
     })
 }
 
+/// An output file written under a temporary name beside it
+/// (`boxes.txt.partial`) and renamed onto its path by [`PartialFile::commit`]:
+/// a run that fails before it has anything to keep leaves an existing file
+/// as it was, never empty. Dropped without a commit, the temporary file is
+/// removed.
+pub struct PartialFile {
+    path: PathBuf,
+    temp: PathBuf,
+    file: Option<File>,
+}
+
+impl PartialFile {
+    /// The temporary name of `path`: `NAME.partial` in the same folder (the
+    /// same file system, so the rename is atomic).
+    pub fn temp_path(path: &Path) -> PathBuf {
+        let mut name = path
+            .file_name()
+            .map(|n| n.to_os_string())
+            .unwrap_or_default();
+        name.push(".partial");
+        path.with_file_name(name)
+    }
+
+    /// Creates (or truncates) the temporary file of `path`.
+    pub fn create(path: &Path) -> Result<Self, Error> {
+        let temp = Self::temp_path(path);
+        let file = File::create(&temp)?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            temp,
+            file: Some(file),
+        })
+    }
+
+    /// The path the file will have once committed.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn file(&mut self) -> &mut File {
+        self.file.as_mut().expect("open until committed")
+    }
+
+    /// Syncs the file and renames it onto its path (replacing what was there).
+    pub fn commit(mut self) -> Result<(), Error> {
+        let file = self.file.take().expect("open until committed");
+        file.sync_all()?;
+        drop(file);
+        std::fs::rename(&self.temp, &self.path)
+    }
+}
+
+impl Drop for PartialFile {
+    fn drop(&mut self) {
+        if self.file.take().is_some() {
+            let _ = std::fs::remove_file(&self.temp);
+        }
+    }
+}
+
+impl Write for PartialFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.file().write(buf)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.file().flush()
+    }
+}
+
+impl Seek for PartialFile {
+    fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
+        self.file().seek(pos)
+    }
+}
+
+/// Writes `bytes` to `path` through a [`PartialFile`]: the file is either
+/// its old self or complete, never cut short.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), Error> {
+    let mut f = PartialFile::create(path)?;
+    f.write_all(bytes)?;
+    f.commit()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -179,6 +266,27 @@ mod tests {
             quoted(&"\0".repeat(65536)).len(),
             64 * 2 + 2 + " (65536 characters)".len() + 3
         );
+    }
+
+    #[test]
+    fn a_partial_file_replaces_the_old_one_only_when_committed() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("boxes.txt");
+        std::fs::write(&p, "old\n").unwrap();
+        {
+            let mut f = PartialFile::create(&p).unwrap();
+            f.write_all(b"new").unwrap();
+            assert!(dir.path().join("boxes.txt.partial").exists());
+        } // dropped: a failed run
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "old\n");
+        assert!(!dir.path().join("boxes.txt.partial").exists());
+        let mut f = PartialFile::create(&p).unwrap();
+        f.write_all(b"new\n").unwrap();
+        f.commit().unwrap();
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "new\n");
+        write_atomic(&p, b"whole\n").unwrap();
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "whole\n");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
     }
 
     #[test]

@@ -607,9 +607,9 @@ impl MethodConfig {
         out
     }
 
-    /// Writes [`Self::to_toml`] to `path`.
+    /// Writes [`Self::to_toml`] to `path` (whole or not at all).
     pub fn write_toml(&self, path: &Path) -> std::io::Result<()> {
-        std::fs::write(path, self.to_toml())
+        samosa_io::write_atomic(path, self.to_toml().as_bytes())
     }
 }
 

@@ -245,8 +245,27 @@ pub(super) fn run(args: Args) -> Result<()> {
         bail!("--record-stream records one object tracked forward from frame 0 with --init-box or --init-gt; it cannot be combined with --prompts, --reverse, --palette or --coco");
     }
     let config_echo = config_path(&args.out);
-    Plan::new()
-        .output("--out", &args.out, Kind::File)
+    // read (not yet decoded) first: the masks they name are inputs too
+    let prompts = match &args.input.prompts {
+        Some(p) => Some(read_prompts(p)?),
+        None => None,
+    };
+    let prompts_dir = args
+        .input
+        .prompts
+        .as_deref()
+        .and_then(Path::parent)
+        .unwrap_or(Path::new("."));
+    let mask_files: Vec<PathBuf> = prompts
+        .iter()
+        .flatten()
+        .filter_map(|p| p.mask_file.as_ref().map(|f| prompts_dir.join(f)))
+        .collect();
+    let mut plan = Plan::new();
+    for m in &mask_files {
+        plan = plan.input("a mask of --prompts", Some(m));
+    }
+    plan.output("--out", &args.out, Kind::File)
         .output("(the configuration echo)", &config_echo, Kind::File)
         .output_opt("--masks", args.masks.as_deref(), Kind::Folder)
         .output_opt("--palette", args.palette.as_deref(), Kind::Folder)
@@ -263,9 +282,10 @@ pub(super) fn run(args: Args) -> Result<()> {
         .input("--video", args.input.video.as_deref())
         .input("--checkpoint", Some(&args.tracker.checkpoint))
         .input("--config", args.tracker.method.config.as_deref())
+        .input("mp.weights", method.mp.weights.as_deref())
         .check()?;
-    let prompts = match &args.input.prompts {
-        Some(p) => read_prompts(p)?,
+    let prompts = match prompts {
+        Some(p) => p,
         None => vec![PromptSpec {
             frame: 0,
             object: 1,
@@ -358,7 +378,6 @@ pub(super) fn run(args: Args) -> Result<()> {
         source: input.display().to_string(),
     };
     let mut sinks = MultiSinks::create(&paths, info)?;
-    args.tracker.write_config(&config_echo)?;
     let order = samosa_tracker::propagation_order(n, &prompts, args.reverse);
     let bar = crate::progress::Progress::new(
         &input.display().to_string(),
@@ -366,6 +385,7 @@ pub(super) fn run(args: Args) -> Result<()> {
         Some(order.len() as u64),
     );
     let mut interrupted = false;
+    let mut echoed = false;
     let overlay_on = args.overlay.is_some();
     let outcome = track_clip(
         &mut tracker,
@@ -379,6 +399,11 @@ pub(super) fn run(args: Args) -> Result<()> {
             } else {
                 None
             };
+            if !echoed {
+                // the echo describes the files written, so it comes with the first frame
+                args.tracker.write_config(&config_echo)?;
+                echoed = true;
+            }
             sinks.write(f, image.as_ref(), &results)?;
             if !args.reverse {
                 clip.done(f);

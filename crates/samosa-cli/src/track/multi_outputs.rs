@@ -72,6 +72,8 @@ enum BoxLines {
 
 /// The files of a multi-object run, open.
 pub struct MultiSinks {
+    /// Frames written so far (none: the files are not kept).
+    frames_written: usize,
     info: ClipInfo,
     out: BoxLines,
     masks: Option<PathBuf>,
@@ -121,7 +123,7 @@ impl MultiSinks {
         let decisions = paths.decisions.as_deref().map(Lines::create).transpose()?;
         let coco = match &paths.coco {
             Some(p) => {
-                let mut l = Lines::create(p)?;
+                let mut l = Lines::create_whole(p)?;
                 let (w, h) = info.size;
                 let header = serde_json::json!({
                     "info": {
@@ -155,6 +157,7 @@ impl MultiSinks {
             OutLayout::Table => BoxLines::Table(lines),
         };
         Ok(Self {
+            frames_written: 0,
             info,
             out,
             masks: paths.masks.clone(),
@@ -172,6 +175,7 @@ impl MultiSinks {
         image: Option<&RgbImage>,
         results: &[FrameResult],
     ) -> Result<()> {
+        self.frames_written += 1;
         let (w, h) = self.info.size;
         let flat_masks = self.info.objects.len() == 1;
         for r in results {
@@ -257,6 +261,7 @@ impl MultiSinks {
     /// backward one is written now, frames not reached as zeros.
     pub fn close(self, completed: bool) -> Result<()> {
         let MultiSinks {
+            frames_written,
             info,
             out,
             coco,
@@ -264,6 +269,8 @@ impl MultiSinks {
             decisions,
             ..
         } = self;
+        // nothing tracked: the files are removed, older ones left as they were
+        let keep = frames_written > 0;
         let out = match out {
             BoxLines::Forward(mut lines, next) => (|| {
                 if completed {
@@ -271,25 +278,27 @@ impl MultiSinks {
                         lines.line(BBox::ZERO)?;
                     }
                 }
-                lines.close()
+                lines.close(keep)
             })(),
             BoxLines::Backward(mut lines, boxes) => (|| {
-                for b in boxes {
-                    lines.line(b)?;
+                if keep {
+                    for b in boxes {
+                        lines.line(b)?;
+                    }
                 }
-                lines.close()
+                lines.close(keep)
             })(),
-            BoxLines::Table(lines) => lines.close(),
+            BoxLines::Table(lines) => lines.close(keep),
         };
         let coco = coco.map_or(Ok(()), |(mut lines, _)| {
             lines.line("]}")?;
-            lines.close()
+            lines.close(keep)
         });
         let results = [
             out,
-            decisions.map_or(Ok(()), Lines::close),
+            decisions.map_or(Ok(()), |d| d.close(keep)),
             coco,
-            overlay.map_or(Ok(()), Overlay::close),
+            overlay.map_or(Ok(()), |o| o.close(keep)),
         ];
         results.into_iter().collect()
     }

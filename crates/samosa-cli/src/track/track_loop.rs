@@ -1,12 +1,19 @@
 //! The frame loop of `samosa track` and the files it writes: the box file
 //! (flushed each frame), the mask PNGs, the overlay (PNGs or one GIF) and the
-//! decision lines. A stop request (Ctrl-C) is honoured between frames: the
-//! current frame is finished and written, then every file is closed cleanly —
-//! the GIF gets its trailer — so an interrupted run leaves valid files.
+//! decision lines. A stop request (Ctrl-C, SIGTERM) is honoured between
+//! frames: the current frame is finished and written, then every file is
+//! closed cleanly — the GIF gets its trailer — so an interrupted run leaves
+//! valid files. No output is touched before the first frame is tracked, so a
+//! run that fails before it leaves an existing output as it was: the line
+//! files (boxes, decisions, the stream) are created with their first frame's
+//! line and grow frame by frame (`tail -f` works, a killed run keeps its
+//! frames); the files that are only valid once complete (the GIF, the MP4,
+//! COCO) are written as `NAME.partial` and renamed when closed.
 
 use anyhow::{Context, Result};
 use samosa_frames::FrameSource;
 use samosa_geometry::BBox;
+use samosa_io::PartialFile;
 use samosa_tracker::{FrameResult, Tracker};
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -38,29 +45,86 @@ pub(crate) fn decision_line(r: &FrameResult) -> serde_json::Value {
 /// A text file written line by line, every write error naming the file.
 pub(crate) struct Lines {
     path: PathBuf,
-    file: BufWriter<File>,
+    /// Text held until the first line (a header).
+    held: String,
+    file: Option<LinesFile>,
+}
+
+enum LinesFile {
+    /// At the path, created with the first line.
+    Live(BufWriter<File>),
+    /// As `NAME.partial`, renamed when closed.
+    Whole(BufWriter<PartialFile>),
 }
 
 impl Lines {
+    /// Lines that go to `path` as they come; the file is created with the first.
     pub(crate) fn create(path: &Path) -> Result<Self> {
-        let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
         Ok(Self {
             path: path.to_path_buf(),
-            file: BufWriter::new(file),
+            held: String::new(),
+            file: None,
         })
     }
 
-    pub(crate) fn line(&mut self, text: impl std::fmt::Display) -> Result<()> {
-        writeln!(self.file, "{text}")
-            .and_then(|_| self.file.flush())
-            .with_context(|| format!("writing {}", self.path.display()))
+    /// Lines of a file valid only when complete (a JSON document): written
+    /// as `NAME.partial`, renamed into place by [`Lines::close`].
+    pub(crate) fn create_whole(path: &Path) -> Result<Self> {
+        let file =
+            PartialFile::create(path).with_context(|| format!("creating {}", path.display()))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            held: String::new(),
+            file: Some(LinesFile::Whole(BufWriter::new(file))),
+        })
     }
 
-    pub(crate) fn close(mut self) -> Result<()> {
-        self.file
-            .flush()
-            .and_then(|_| self.file.get_ref().sync_all())
-            .with_context(|| format!("writing {}", self.path.display()))
+    /// A line written before the first [`Lines::line`] (a header): nothing
+    /// is created for it alone.
+    pub(crate) fn hold(&mut self, text: impl std::fmt::Display) {
+        self.held.push_str(&format!("{text}\n"));
+    }
+
+    pub(crate) fn line(&mut self, text: impl std::fmt::Display) -> Result<()> {
+        let err = || format!("writing {}", self.path.display());
+        if self.file.is_none() {
+            let f = File::create(&self.path)
+                .with_context(|| format!("creating {}", self.path.display()))?;
+            self.file = Some(LinesFile::Live(BufWriter::new(f)));
+        }
+        let held = std::mem::take(&mut self.held);
+        let w: &mut dyn Write = match self.file.as_mut().expect("created above") {
+            LinesFile::Live(w) => w,
+            LinesFile::Whole(w) => w,
+        };
+        w.write_all(held.as_bytes())
+            .and_then(|_| writeln!(w, "{text}"))
+            .and_then(|_| w.flush())
+            .with_context(err)
+    }
+
+    /// Flushes and closes the file; a whole file is renamed into place when
+    /// `keep`, else removed.
+    pub(crate) fn close(self, keep: bool) -> Result<()> {
+        let err = || format!("writing {}", self.path.display());
+        match self.file {
+            None => Ok(()),
+            Some(LinesFile::Live(w)) => w
+                .into_inner()
+                .map_err(|e| e.into_error())
+                .and_then(|f| f.sync_all())
+                .with_context(err),
+            Some(LinesFile::Whole(w)) => {
+                let f = w
+                    .into_inner()
+                    .map_err(|e| e.into_error())
+                    .with_context(err)?;
+                if keep {
+                    f.commit().with_context(err)?;
+                }
+                Ok(())
+            }
+        }
     }
 }
 
@@ -92,15 +156,18 @@ impl OverlayKind {
 
 pub(crate) enum Overlay {
     Folder(PathBuf),
-    /// The file is created up front; the encoder on the first frame (it needs the size).
-    Gif {
-        path: PathBuf,
-        file: Option<BufWriter<File>>,
-        encoder: Option<gif::Encoder<BufWriter<File>>>,
-        /// Hundredths of a second per frame.
-        delay: u16,
-    },
+    Gif(Box<GifOverlay>),
     Mp4(Box<samosa_frames::H264Mp4Writer>),
+}
+
+/// The file is created up front (as `NAME.partial`); the encoder on the
+/// first frame (it needs the size).
+pub(crate) struct GifOverlay {
+    path: PathBuf,
+    file: Option<BufWriter<PartialFile>>,
+    encoder: Option<gif::Encoder<BufWriter<PartialFile>>>,
+    /// Hundredths of a second per frame.
+    delay: u16,
 }
 
 impl Overlay {
@@ -109,14 +176,14 @@ impl Overlay {
     pub(crate) fn create(path: &Path, fps: f64) -> Result<Self> {
         match OverlayKind::of(path) {
             OverlayKind::Gif => {
-                let f =
-                    File::create(path).with_context(|| format!("creating {}", path.display()))?;
-                Ok(Overlay::Gif {
+                let f = PartialFile::create(path)
+                    .with_context(|| format!("creating {}", path.display()))?;
+                Ok(Overlay::Gif(Box::new(GifOverlay {
                     path: path.to_path_buf(),
                     file: Some(BufWriter::new(f)),
                     encoder: None,
                     delay: (100.0 / fps).round().clamp(2.0, 65535.0) as u16,
-                })
+                })))
             }
             OverlayKind::Mp4 => Ok(Overlay::Mp4(Box::new(
                 samosa_frames::H264Mp4Writer::create(path, fps)?,
@@ -138,12 +205,13 @@ impl Overlay {
                     .with_context(|| format!("writing {}", p.display()))?;
             }
             Overlay::Mp4(writer) => writer.add(&picture)?,
-            Overlay::Gif {
-                path,
-                file,
-                encoder,
-                delay,
-            } => {
+            Overlay::Gif(gif) => {
+                let GifOverlay {
+                    path,
+                    file,
+                    encoder,
+                    delay,
+                } = &mut **gif;
                 let err = |p: &Path| format!("writing {}", p.display());
                 let (w, h) = picture.dimensions();
                 let (w16, h16) = match (u16::try_from(w), u16::try_from(h)) {
@@ -176,31 +244,32 @@ impl Overlay {
     }
 
     /// Writes the GIF trailer or the MP4 index and flushes; a GIF or MP4
-    /// without frames is removed (nothing to show, and an empty file is not one).
-    pub(crate) fn close(self) -> Result<()> {
+    /// without frames is removed (nothing to show, and an empty file is not one),
+    /// as is every file when not `keep`.
+    pub(crate) fn close(self, keep: bool) -> Result<()> {
         match self {
-            Overlay::Gif {
-                path,
-                file,
-                encoder,
-                ..
-            } => {
+            Overlay::Gif(gif) => {
+                let GifOverlay {
+                    path,
+                    file,
+                    encoder,
+                    ..
+                } = *gif;
                 let err = || format!("writing {}", path.display());
                 match encoder {
-                    Some(e) => {
+                    Some(e) if keep => {
                         let f = e.into_inner().with_context(err)?;
                         f.into_inner()
                             .map_err(|e| e.into_error())
-                            .and_then(|f| f.sync_all())
+                            .and_then(PartialFile::commit)
                             .with_context(err)?;
                     }
-                    None => {
-                        drop(file);
-                        std::fs::remove_file(&path).ok();
-                    }
+                    // dropped: the temporary file is removed
+                    _ => drop(file),
                 }
             }
-            Overlay::Mp4(writer) => writer.finish()?,
+            Overlay::Mp4(writer) if keep => writer.finish()?,
+            Overlay::Mp4(writer) => writer.discard(),
             Overlay::Folder(_) => {}
         }
         Ok(())
@@ -248,7 +317,7 @@ impl Sinks {
         let stream = match stream {
             Some((path, header)) => {
                 let mut lines = Lines::create(path)?;
-                lines.line(header)?;
+                lines.hold(header);
                 Some(lines)
             }
             None => None,
@@ -296,8 +365,10 @@ impl Sinks {
         Ok(())
     }
 
-    /// Flushes and closes every file (the GIF gets its trailer).
-    pub fn close(self) -> Result<()> {
+    /// Flushes and closes every file (the GIF gets its trailer); `keep`
+    /// (at least one frame written) renames them into place, else they are
+    /// removed and any older file of that name is left as it was.
+    pub fn close(self, keep: bool) -> Result<()> {
         let Sinks {
             out,
             overlay,
@@ -307,10 +378,10 @@ impl Sinks {
         } = self;
         // all closed even if one fails; the first failure is reported
         let results = [
-            out.close(),
-            decisions.map_or(Ok(()), Lines::close),
-            stream.map_or(Ok(()), Lines::close),
-            overlay.map_or(Ok(()), Overlay::close),
+            out.close(keep),
+            decisions.map_or(Ok(()), |d| d.close(keep)),
+            stream.map_or(Ok(()), |s| s.close(keep)),
+            overlay.map_or(Ok(()), |o| o.close(keep)),
         ];
         results.into_iter().collect()
     }
@@ -385,7 +456,7 @@ pub fn track_frames(
         }
         Ok(())
     })();
-    let closed = sinks.close();
+    let closed = sinks.close(n > 0);
     run?;
     closed?;
     Ok(Outcome {
@@ -394,10 +465,11 @@ pub fn track_frames(
     })
 }
 
-/// Installs the Ctrl-C handler: the first press sets the returned flag (the
-/// loop finishes the current frame and closes the files), a second one stops
-/// at once with exit status 130. A handler that cannot be installed leaves
-/// Ctrl-C as it is.
+/// Installs the Ctrl-C handler (SIGINT, and SIGTERM and SIGHUP, which a
+/// scheduler or a closed terminal sends): the first signal sets the returned
+/// flag (the loop finishes the current frame and closes the files), a second
+/// one stops at once with exit status 130. A handler that cannot be installed
+/// leaves the signals as they are.
 pub fn stop_on_ctrl_c() -> &'static AtomicBool {
     static STOP: AtomicBool = AtomicBool::new(false);
     static INSTALLED: std::sync::Once = std::sync::Once::new();
