@@ -1,5 +1,5 @@
 //! `samosa eval score` / `samosa eval split` end to end on the real OTB
-//! sequences in shared/data/sequences/otb.
+//! sequences in tests/data/sequences/otb.
 
 mod common;
 use common::samosa;

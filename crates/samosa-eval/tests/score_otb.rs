@@ -1,4 +1,4 @@
-//! `score_tracker` on the real OTB sequences in shared/data/sequences/otb
+//! `score_tracker` on the real OTB sequences in tests/data/sequences/otb
 //! (Crossing, 120 frames; Couple, 140 frames): the ground truth itself and a
 //! shifted copy, against values computed by hand from the protocol rules.
 

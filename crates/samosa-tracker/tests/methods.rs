@@ -690,7 +690,7 @@ fn difference_1_the_published_prompt_adds_a_centre_click() {
 fn difference_2_and_7_the_published_presets_run_the_authors_mp_from_the_first_tracked_frame() {
     // a static 50×50 box at (500, 500): the authors' LSTM predicts
     // [500.34, 500.78, 49.89, 49.73] from five copies (PyTorch on their mp.pth,
-    // ../shared/data/README.md)
+    // crates/samosa-mp/weights/samosa_mp_authors.pth)
     let still = BBox::new(500.0, 500.0, 50.0, 50.0);
     let other = BBox::new(100.0, 100.0, 40.0, 40.0);
     let f = |iou: f32| {
