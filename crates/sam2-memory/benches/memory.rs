@@ -42,6 +42,7 @@ fn time<T>(label: &str, iters: usize, mut f: impl FnMut() -> T) {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    sam2_nn::kernels::keep_freed_memory();
     let iters: usize = env_or("MEMORY_BENCH_ITERS", 3);
     let precision: sam2_nn::Precision = std::env::var("MEMORY_BENCH_PRECISION")
         .unwrap_or_else(|_| "f32".into())

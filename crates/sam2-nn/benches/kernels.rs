@@ -53,6 +53,7 @@ fn time<F: FnMut()>(iters: usize, mut f: F) -> f64 {
 }
 
 fn main() -> candle_core::Result<()> {
+    sam2_nn::kernels::keep_freed_memory();
     let iters: usize = std::env::var("KERNEL_BENCH_ITERS")
         .ok()
         .and_then(|v| v.parse().ok())

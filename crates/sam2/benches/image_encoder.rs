@@ -18,6 +18,7 @@ fn env_or<T: std::str::FromStr>(key: &str, default: T) -> T {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    sam2_nn::kernels::keep_freed_memory();
     let preset_name = std::env::var("IMAGE_BENCH_MODEL").unwrap_or_else(|_| "tiny".into());
     let preset =
         parse_variant(&preset_name).ok_or_else(|| format!("unknown model {preset_name}"))?;

@@ -108,6 +108,7 @@ fn without_backtrace(text: &str) -> String {
 
 /// Errors are printed as their chain of causes, one per line, without a backtrace.
 fn main() -> std::process::ExitCode {
+    sam2_nn::kernels::keep_freed_memory();
     match run(Cli::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => match e.downcast_ref::<Interrupted>() {

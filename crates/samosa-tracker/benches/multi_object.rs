@@ -32,6 +32,7 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 fn main() {
+    sam2_nn::kernels::keep_freed_memory();
     let frames: usize = std::env::var("MULTI_BENCH_FRAMES")
         .ok()
         .and_then(|v| v.parse().ok())

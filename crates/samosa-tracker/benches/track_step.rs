@@ -43,6 +43,7 @@ fn cpu_seconds() -> f64 {
 const FULL_BANK_FRAME: usize = 16;
 
 fn main() {
+    sam2_nn::kernels::keep_freed_memory();
     let frames: usize = std::env::var("TRACK_BENCH_FRAMES")
         .ok()
         .and_then(|v| v.parse().ok())

@@ -39,6 +39,7 @@ fn rss_mb() -> anyhow::Result<(f64, f64)> {
 }
 
 fn main() -> anyhow::Result<()> {
+    sam2_nn::kernels::keep_freed_memory();
     let args: Vec<String> = std::env::args().skip(1).collect();
     let usage = "usage: rss_loop [micro|tiny] [FRAMES] [REPORT_EVERY]";
     let size = args.first().map(String::as_str).unwrap_or("micro");

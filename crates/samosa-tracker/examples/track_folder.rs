@@ -16,6 +16,7 @@ use samosa_geometry::BBox;
 use samosa_tracker::{MethodConfig, Tracker, TrackerConfig};
 
 fn main() -> anyhow::Result<()> {
+    sam2_nn::kernels::keep_freed_memory();
     let args: Vec<String> = std::env::args().collect();
     anyhow::ensure!(
         args.len() == 4 || args.len() == 5,

@@ -14,6 +14,9 @@
 //! ```no_run
 //! use samosa_tracker::{Method, MethodConfig, Tracker, TrackerConfig};
 //! # fn main() -> anyhow::Result<()> {
+//! // the program's choice, first thing in main: glibc keeps freed activations
+//! // for the next frame (about 10% of a frame's time; see `keep_freed_memory`)
+//! sam2_nn::kernels::keep_freed_memory();
 //! let mut model = sam2::Sam2VideoModel::from_checkpoint("weights/sam2.1_hiera_tiny.pt", None, &candle_core::Device::Cpu)?;
 //! // bf16 products where the CPU has them (the command line's `--precision auto`);
 //! // the default is f32, the reference's numerics

@@ -50,11 +50,9 @@ impl CpuLevel {
 }
 
 /// The level this process uses: what the CPU supports, capped by `SAMOSA_CPU`.
-/// The first call also tunes the allocator (see [`keep_freed_memory`]).
 pub fn cpu_level() -> CpuLevel {
     static LEVEL: OnceLock<CpuLevel> = OnceLock::new();
     *LEVEL.get_or_init(|| {
-        keep_freed_memory();
         let detected = detected_level();
         match std::env::var("SAMOSA_CPU")
             .ok()
@@ -92,7 +90,9 @@ pub fn detected_level() -> CpuLevel {
 }
 
 /// Makes glibc's `malloc` serve blocks up to 32 MB from its heap and never give
-/// freed heap memory back to the system (unless `SAMOSA_MALLOC=system`).
+/// freed heap memory back to the system (unless `SAMOSA_MALLOC=system`). A
+/// library does not change its process's allocator on its own: a program calls
+/// this first thing in `main` (the `samosa` binary, the benches and examples do).
 ///
 /// A frame allocates and frees the same large activations over and over; with
 /// glibc's defaults many of them are fresh pages every time (mapped, faulted in and
