@@ -1,7 +1,7 @@
 //! `samosa eval`: run a tracker over a benchmark, score result folders,
 //! report the linear/nonlinear split, pack a TrackingNet submission.
 
-mod run_loop;
+pub mod run_loop;
 mod slurm;
 
 use crate::outputs::{Kind, Plan};

@@ -6,8 +6,8 @@
 //! every file (the GIF gets its trailer) and exits with status 130.
 
 mod multi;
-mod multi_outputs;
-pub(crate) mod track_loop;
+pub mod multi_outputs;
+pub mod track_loop;
 
 use crate::outputs::Kind;
 use crate::stdout::outln;

@@ -1,15 +1,10 @@
-//! The `samosa eval run` loop (`src/eval/run_loop.rs`, included here) with a
+//! The `samosa eval run` loop (`samosa_cli::eval::run_loop`) with a
 //! real tracker: a micro SAM 2.1 (seeded weights, 256²) on the first frames of
 //! the two real OTB sequences. Result files, one box per frame with the given
 //! box first; every sequence tracked as if alone; resume after a failure; shards.
 //! The command line itself is checked up to its model loading in `eval_run_cli`.
 
-#[allow(dead_code)]
-#[path = "../src/progress.rs"]
-mod progress;
-#[allow(dead_code)]
-#[path = "../src/eval/run_loop.rs"]
-mod run_loop;
+use samosa_cli::eval::run_loop;
 
 use std::cell::RefCell;
 use std::path::{Path, PathBuf};

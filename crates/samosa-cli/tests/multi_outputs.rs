@@ -1,21 +1,10 @@
-//! The files of a multi-object `samosa track` run (`src/track/multi_outputs.rs`,
-//! included here) from a real tracker: a micro SAM 2.1 (seeded weights), three
+//! The files of a multi-object `samosa track` run (`samosa_cli::track::multi_outputs`)
+//! from a real tracker: a micro SAM 2.1 (seeded weights), three
 //! objects on real OTB Crossing frames, the third prompted on frame 2. The MOT
 //! lines are well formed and carry each result; the per-object mask PNGs, the
 //! palette PNGs and the COCO RLE annotations decode back to the very masks.
 
-#[allow(dead_code)]
-#[path = "../src/track/multi_outputs.rs"]
-mod multi_outputs;
-#[allow(dead_code)]
-#[path = "../src/outputs.rs"]
-mod outputs;
-#[allow(dead_code)]
-#[path = "../src/overlay.rs"]
-mod overlay;
-#[allow(dead_code)]
-#[path = "../src/track/track_loop.rs"]
-mod track_loop;
+use samosa_cli::track::multi_outputs;
 
 use candle_core::Device;
 use multi_outputs::{palette_labels, ClipInfo, MultiSinks, OutLayout, OutputPaths};

@@ -1,18 +1,10 @@
-//! The frame loop of `samosa track` (`src/track/track_loop.rs`, included
-//! here) with a real tracker: a micro SAM 2.1 (seeded weights) on the real OTB
+//! The frame loop of `samosa track` (`samosa_cli::track::track_loop`)
+//! with a real tracker: a micro SAM 2.1 (seeded weights) on the real OTB
 //! Crossing frames. A stop request (what Ctrl-C sets) ends the loop after the
 //! current frame with every file complete: the GIF has its trailer and decodes,
 //! the box and decision files have one line per frame tracked.
 
-#[allow(dead_code)]
-#[path = "../src/outputs.rs"]
-mod outputs;
-#[allow(dead_code)]
-#[path = "../src/overlay.rs"]
-mod overlay;
-#[allow(dead_code)]
-#[path = "../src/track/track_loop.rs"]
-mod track_loop;
+use samosa_cli::track::track_loop;
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
