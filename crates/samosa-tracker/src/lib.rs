@@ -41,12 +41,15 @@
 
 mod bank;
 mod config;
+mod error;
 mod features;
+mod geometry;
 mod methods;
 mod offline;
 mod policy;
 mod prompts;
 mod replay;
+mod results;
 mod selection;
 mod stream;
 mod tracker;

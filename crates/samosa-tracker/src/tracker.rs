@@ -1,105 +1,25 @@
 //! The tracking loop: one frame in, one result out.
 
+pub use crate::error::{Result, TrackerError};
+use crate::geometry::view;
+pub use crate::geometry::{
+    candidate_boxes, candidate_geometry, output_box, with_center_click, CandidateGeometry,
+};
+pub use crate::results::{FrameResult, StepTimes};
+
 use crate::bank::{FrameRecord, MemoryBank};
-use crate::config::{BoxConvention, FirstFrameBox, MethodConfig, OutputConfig};
+use crate::config::{BoxConvention, MethodConfig, OutputConfig};
 use crate::methods;
-use crate::policy::{CandidateView, MaskChoice, MaskPolicy, MemoryPolicy, Sam21};
+use crate::policy::{MaskChoice, MaskPolicy, MemoryPolicy, Sam21};
 use crate::stream::{bbox_to_pixel_box, rle_encode, FeatureMap, MaskShape, StreamFrame};
 use candle_core::{Device, Tensor};
 use image::RgbImage;
 use sam2::preprocess_frame;
-use sam2::{fill_holes, logits_to_frame_mask, resize_bilinear, FrameMask};
-use sam2::{FramePrompt, FrameQuery, PointLabel, PromptPoint, Sam2Error, Sam2VideoModel};
-use samosa_geometry::{mask_to_box, BBox};
+use sam2::{fill_holes, logits_to_frame_mask};
+use sam2::{FramePrompt, FrameQuery, Sam2VideoModel};
+use samosa_geometry::BBox;
 use std::collections::BTreeMap;
 use std::time::Instant;
-
-/// What can go wrong tracking.
-#[derive(Debug, thiserror::Error)]
-pub enum TrackerError {
-    /// The model failed.
-    #[error(transparent)]
-    Model(#[from] Sam2Error),
-    /// A tensor operation failed.
-    #[error(transparent)]
-    Candle(#[from] candle_core::Error),
-    /// `step` before `init`.
-    #[error("step() called before init()")]
-    NotInitialized,
-    /// `init_objects` without an object.
-    #[error("no object to track: give at least one prompt")]
-    NoObjects,
-    /// Two objects with one id.
-    #[error("object {0} is given twice")]
-    DuplicateObject(ObjectId),
-    /// An object the tracker does not hold.
-    #[error("no object {0} is tracked")]
-    UnknownObject(ObjectId),
-    /// Two prompts for one object on one frame.
-    #[error("object {object} already has a prompt on frame {frame}")]
-    PromptedTwice {
-        /// The object.
-        object: ObjectId,
-        /// The frame.
-        frame: usize,
-    },
-    /// A raw frame whose buffer does not hold `width × height` RGB pixels.
-    #[error("a {width}x{height} RGB frame has {expected} bytes (3 a pixel, row by row); this buffer has {found}")]
-    RawFrame {
-        /// The width given.
-        width: u32,
-        /// The height given.
-        height: u32,
-        /// `width × height × 3`.
-        expected: u64,
-        /// The buffer's length.
-        found: usize,
-    },
-    /// A prompt for a frame already tracked.
-    #[error("frame {frame} was already tracked (the next frame is {next}); a streaming tracker takes prompts for the next frame or later")]
-    PastFrame {
-        /// The prompt's frame.
-        frame: usize,
-        /// The next frame to be tracked.
-        next: usize,
-    },
-    /// A prompt on a frame the clip does not have.
-    #[error("the prompt for object {object} is on frame {frame}, but the clip has {num_frames} frames (frames count from 0)")]
-    PromptFrame {
-        /// The prompt's frame.
-        frame: usize,
-        /// Its object.
-        object: ObjectId,
-        /// Frames in the clip.
-        num_frames: usize,
-    },
-    /// `step` with several objects.
-    #[error("the tracker holds {0} objects: step_all() returns each one's result")]
-    SeveralObjects(usize),
-    /// A second object on a tracker built with one object's policies.
-    #[error("this tracker was built with one object's policies (Tracker::new); build it with Tracker::from_config or Tracker::with_policies to track several objects")]
-    OnePolicySet,
-    /// The motion predictor's weights cannot be used.
-    #[error("motion predictor: {0}")]
-    MotionWeights(#[from] samosa_mp::WeightsError),
-    /// A frame of another size than the first.
-    #[error("frame {frame} is {width}x{height}, the first frame was {first_width}x{first_height}")]
-    FrameSize {
-        /// The frame's index.
-        frame: usize,
-        /// Its width.
-        width: u32,
-        /// Its height.
-        height: u32,
-        /// The first frame's width.
-        first_width: u32,
-        /// The first frame's height.
-        first_height: u32,
-    },
-}
-
-/// `Result` with [`TrackerError`].
-pub type Result<T> = std::result::Result<T, TrackerError>;
 
 /// How the tracker runs the model (the method's own settings are in [`MethodConfig`](crate::MethodConfig)).
 #[derive(Debug, Clone)]
@@ -138,77 +58,6 @@ impl Default for TrackerConfig {
             center_click: false,
             record_stream: false,
         }
-    }
-}
-
-/// What one frame gave for one object.
-#[derive(Debug, Clone)]
-pub struct FrameResult {
-    /// The object (1 in a one-object run).
-    pub object: ObjectId,
-    /// 0-based index of the frame since `init`.
-    pub frame_idx: usize,
-    /// The object's box in frame pixels; `None` when judged absent or the mask is empty.
-    pub bbox: Option<BBox>,
-    /// The mask at frame size.
-    pub mask: FrameMask,
-    /// The low-res mask logits it was made from, `[256, 256]` (absent objects:
-    /// [`sam2::NO_OBJ_SCORE`]; for overlap decisions and parity checks).
-    pub low_res: Tensor,
-    /// Predicted IoU of each candidate and which one was kept.
-    pub candidate_iou: Vec<f32>,
-    /// Index of the kept candidate.
-    pub chosen: usize,
-    /// Object-score logit of the frame.
-    pub object_score_logit: f32,
-    /// The object is judged present (object score logit > `min_obj_score_logits`).
-    pub present: bool,
-    /// What the mask policy decided and why (boxes in the 1024² model space).
-    pub choice: MaskChoice,
-    /// The motion predictor's box for this frame in frame pixels, when it had one.
-    pub predicted_box: Option<BBox>,
-    /// The frames whose memories this frame attended to (the prompted one
-    /// included), in attention order; empty for the prompted frame.
-    pub memories: Vec<usize>,
-    /// The box a result file gets for this frame, in the configured convention
-    /// ([`TrackerConfig::output`]): the given box or the mask's on the prompted
-    /// frame; `None` (written `0,0,0,0`) when absent or empty.
-    pub output_box: Option<BBox>,
-    /// What the policies read on this frame, as a stream line (with
-    /// [`TrackerConfig::record_stream`]).
-    pub stream: Option<StreamFrame>,
-    /// Where the frame's time went (tracked frames; zeros for the prompted one).
-    pub times: StepTimes,
-}
-
-/// Seconds spent in each part of a track step (wall clock; on CUDA/Metal the
-/// device is synchronized at the end of each part, so that each part's time is
-/// its own work's).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct StepTimes {
-    /// Resizing and normalizing the frame.
-    pub preprocess: f64,
-    /// Hiera and the FPN neck.
-    pub image_encoder: f64,
-    /// Memory selection, memory attention, prompt encoder and mask decoder.
-    pub memory_attention_and_decoder: f64,
-    /// Candidate boxes and the mask policy (SAMURAI's filter, SAMOSA's MP and EDRM).
-    pub policy: f64,
-    /// Object pointer and the new memory (memory encoder).
-    pub memory_encoder: f64,
-    /// Hole filling and the frame-size mask.
-    pub postprocess: f64,
-}
-
-impl StepTimes {
-    /// The whole step.
-    pub fn total(&self) -> f64 {
-        self.preprocess
-            + self.image_encoder
-            + self.memory_attention_and_decoder
-            + self.policy
-            + self.memory_encoder
-            + self.postprocess
     }
 }
 
@@ -311,118 +160,6 @@ pub fn rgb_frame(rgb: &[u8], width: u32, height: u32) -> Result<RgbImage> {
         });
     }
     Ok(RgbImage::from_raw(width, height, rgb.to_vec()).expect("the length is checked"))
-}
-
-/// Boxes of each candidate's low-res mask `[1, M, 256, 256]` upsampled (bilinear) to
-/// the `image_size`² model space, as SAMURAI and SAMOSA box their high-res masks
-/// (pixel edges).
-pub fn candidate_boxes(low_res: &Tensor, image_size: usize) -> Result<Vec<Option<BBox>>> {
-    let (_, m, h, w) = low_res.dims4()?;
-    let v = low_res.flatten_all()?.to_vec1::<f32>()?;
-    Ok((0..m)
-        .map(|i| hires_mask(&v[i * h * w..(i + 1) * h * w], w, h, image_size))
-        .map(|(b, _)| b)
-        .collect())
-}
-
-/// The pixel-edge box and the binarized `size²` mask of one low-res logit map.
-fn hires_mask(low: &[f32], w: usize, h: usize, size: usize) -> (Option<BBox>, Vec<bool>) {
-    if low.iter().all(|&x| x <= 0.0) {
-        return (None, Vec::new());
-    }
-    let high = resize_bilinear(low, w, h, size, size);
-    let mask: Vec<bool> = high.iter().map(|&x| x > 0.0).collect();
-    (mask_to_box(&mask, size, size), mask)
-}
-
-/// What the policies read of the candidates' masks besides the masks: their
-/// boxes in the model space and, when asked, their binarized model-space masks.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct CandidateGeometry {
-    /// Each candidate's box in the configured convention (`None`: empty).
-    pub boxes: Vec<Option<BBox>>,
-    /// Each candidate's pixel-edge box (`None`: empty), for recordings.
-    pub edge_boxes: Vec<Option<BBox>>,
-    /// Each candidate's binarized `image_size²` mask (empty vector: empty mask).
-    pub hires: Option<Vec<Vec<bool>>>,
-}
-
-/// [`CandidateGeometry`] of low-res logits `[1, M, h, w]`, upsampled to
-/// `image_size²` as the published code does.
-pub fn candidate_geometry(
-    low_res: &Tensor,
-    image_size: usize,
-    convention: BoxConvention,
-    want_hires: bool,
-) -> candle_core::Result<CandidateGeometry> {
-    let (_, m, h, w) = low_res.dims4()?;
-    let v = low_res.flatten_all()?.to_vec1::<f32>()?;
-    let mut g = CandidateGeometry::default();
-    let mut hires = Vec::new();
-    for i in 0..m {
-        let (b, mask) = hires_mask(&v[i * h * w..(i + 1) * h * w], w, h, image_size);
-        g.edge_boxes.push(b);
-        g.boxes.push(b.and_then(|b| convention.convert(b)));
-        if want_hires {
-            hires.push(if mask.is_empty() {
-                vec![false; image_size * image_size]
-            } else {
-                mask
-            });
-        }
-    }
-    g.hires = want_hires.then_some(hires);
-    Ok(g)
-}
-
-fn view<'a>(
-    frame_idx: usize,
-    cand: &'a sam2::FrameCandidates,
-    geometry: &'a CandidateGeometry,
-) -> CandidateView<'a> {
-    CandidateView {
-        frame_idx,
-        multimask: cand.multimask,
-        iou: &cand.iou,
-        boxes: &geometry.boxes,
-        object_score_logit: cand.object_score_logit,
-        masks: Some(&cand.low_res),
-        conditioned_feature: Some(&cand.conditioned_feature),
-        hires_masks: geometry.hires.as_deref(),
-    }
-}
-
-/// A box prompt with the published scripts' centre click, `(⌊x + w/2⌋, ⌊y + h/2⌋)`,
-/// added (a prompt with clicks, or without a box, is left alone).
-pub fn with_center_click(prompt: &FramePrompt) -> FramePrompt {
-    match prompt.bbox {
-        Some(b) if prompt.points.is_empty() => FramePrompt {
-            bbox: Some(b),
-            points: vec![PromptPoint {
-                x: (b.x + b.w / 2.0).floor(),
-                y: (b.y + b.h / 2.0).floor(),
-                label: PointLabel::Positive,
-            }],
-            mask: None,
-        },
-        _ => prompt.clone(),
-    }
-}
-
-/// The box a result file gets: on an object's first prompted frame the given box
-/// or the mask's, as configured; in the configured convention.
-pub fn output_box(
-    output: &OutputConfig,
-    on_first_prompt: bool,
-    mask_box: Option<BBox>,
-    prompt_box: Option<BBox>,
-) -> Option<BBox> {
-    if on_first_prompt && output.first_frame_box == FirstFrameBox::Prompt {
-        if let Some(p) = prompt_box {
-            return Some(p);
-        }
-    }
-    mask_box.and_then(|b| output.box_convention.convert(b))
 }
 
 /// What one frame's processing shares across its objects.
