@@ -769,23 +769,9 @@ impl ObjectTrack<'_> {
             // a mask is the frame's output whatever the memories say
             return self.start(ctx, idx, feats, prompt);
         }
-        let sel = self.memory_policy.select(idx, &self.bank);
-        let mut memories = Vec::with_capacity(sel.memories.len());
-        for &(f, t_pos) in &sel.memories {
-            if let Some(r) = self.bank.get(f) {
-                memories.push(r.output.spatial_memory(t_pos)?);
-            }
-        }
-        let pointers: Vec<_> = sel
-            .pointers
-            .iter()
-            .filter_map(|&f| {
-                self.bank
-                    .get(f)
-                    .map(|r| r.output.pointer(idx as i64 - f as i64))
-            })
-            .collect();
-        let query = FrameQuery::tracked(&memories, &pointers)
+        // select memories, decode, choose
+        let attended = self.select_memories(idx)?;
+        let query = FrameQuery::tracked(&attended.memories, &attended.pointers)
             .with_num_frames(ctx.config.num_frames)
             .with_min_obj_score_logits(ctx.config.min_obj_score_logits);
         let cand = ctx.model.frame_candidates(feats, &query)?;
@@ -795,35 +781,8 @@ impl ObjectTrack<'_> {
             .mask_policy
             .choose(&view(idx, &cand, &geometry), &self.bank)?;
         choice.index = choice.index.min(cand.iou.len() - 1);
-        let attended: Vec<usize> = sel.memories.iter().map(|&(f, _)| f).collect();
         if let Some(prompt) = correction {
-            // `add_new_points_or_box` on a tracked frame: the clicks and the frame's
-            // mask logits (clamped to ±32) through the SAM heads, memory-conditioned
-            let tracked = cand
-                .low_res
-                .narrow(1, choice.index, 1)?
-                .squeeze(1)?
-                .squeeze(0)?;
-            let prev = ctx.filled(&tracked)?.clamp(-32f32, 32f32)?;
-            let (w, h) = ctx.size;
-            let size = ctx.model.config().image_size;
-            let prompt = if ctx.config.center_click {
-                with_center_click(prompt)
-            } else {
-                prompt.clone()
-            };
-            let mut prompts = prompt.to_model_prompts(w, h, size, ctx.device)?;
-            prompts.masks = Some(prev.unsqueeze(0)?.unsqueeze(0)?);
-            let query = FrameQuery::corrected(&prompts, prompt.num_points(), &memories, &pointers)
-                .with_num_frames(ctx.config.num_frames)
-                .with_min_obj_score_logits(ctx.config.min_obj_score_logits);
-            let corrected = ctx.model.frame_candidates(feats, &query)?;
-            let chosen = if corrected.multimask {
-                corrected.argmax_iou()
-            } else {
-                0
-            };
-            let mut r = self.keep_prompted(ctx, idx, feats, &corrected, chosen, attended)?;
+            let mut r = self.correct(ctx, idx, feats, &cand, choice.index, prompt, attended)?;
             lap(&mut times.memory_encoder)?;
             r.times = times;
             return Ok(r);
@@ -834,6 +793,7 @@ impl ObjectTrack<'_> {
             None
         };
         lap(&mut times.policy)?;
+        // commit: the chosen mask's memory into the bank
         let output = ctx.model.commit(feats, &cand, choice.index, false, None)?;
         lap(&mut times.memory_encoder)?;
         let low = output.low_res.clone();
@@ -855,10 +815,86 @@ impl ObjectTrack<'_> {
         )?;
         lap(&mut times.postprocess)?;
         result.times = times;
-        result.memories = attended;
+        result.memories = attended.frames;
         result.stream = stream;
         Ok(result)
     }
+
+    /// The memories and object pointers frame `idx` attends to, as the memory
+    /// policy selects them from the bank.
+    fn select_memories(&self, idx: usize) -> Result<Attended> {
+        let sel = self.memory_policy.select(idx, &self.bank);
+        let mut memories = Vec::with_capacity(sel.memories.len());
+        for &(f, t_pos) in &sel.memories {
+            if let Some(r) = self.bank.get(f) {
+                memories.push(r.output.spatial_memory(t_pos)?);
+            }
+        }
+        let pointers = sel
+            .pointers
+            .iter()
+            .filter_map(|&f| {
+                self.bank
+                    .get(f)
+                    .map(|r| r.output.pointer(idx as i64 - f as i64))
+            })
+            .collect();
+        Ok(Attended {
+            memories,
+            pointers,
+            frames: sel.memories.iter().map(|&(f, _)| f).collect(),
+        })
+    }
+
+    /// `add_new_points_or_box` on a tracked frame: the clicks and the tracked
+    /// candidate's mask logits (clamped to ±32) through the SAM heads,
+    /// memory-conditioned; the frame becomes a prompted one.
+    #[allow(clippy::too_many_arguments)]
+    fn correct(
+        &mut self,
+        ctx: &FrameCtx,
+        idx: usize,
+        feats: &sam2::ImageFeatures,
+        cand: &sam2::FrameCandidates,
+        tracked: usize,
+        prompt: &FramePrompt,
+        attended: Attended,
+    ) -> Result<FrameResult> {
+        let tracked = cand.low_res.narrow(1, tracked, 1)?.squeeze(1)?.squeeze(0)?;
+        let prev = ctx.filled(&tracked)?.clamp(-32f32, 32f32)?;
+        let (w, h) = ctx.size;
+        let size = ctx.model.config().image_size;
+        let prompt = if ctx.config.center_click {
+            with_center_click(prompt)
+        } else {
+            prompt.clone()
+        };
+        let mut prompts = prompt.to_model_prompts(w, h, size, ctx.device)?;
+        prompts.masks = Some(prev.unsqueeze(0)?.unsqueeze(0)?);
+        let query = FrameQuery::corrected(
+            &prompts,
+            prompt.num_points(),
+            &attended.memories,
+            &attended.pointers,
+        )
+        .with_num_frames(ctx.config.num_frames)
+        .with_min_obj_score_logits(ctx.config.min_obj_score_logits);
+        let corrected = ctx.model.frame_candidates(feats, &query)?;
+        let chosen = if corrected.multimask {
+            corrected.argmax_iou()
+        } else {
+            0
+        };
+        self.keep_prompted(ctx, idx, feats, &corrected, chosen, attended.frames)
+    }
+}
+
+/// What a tracked frame attends to: the selected memories and object
+/// pointers, and the frames the memories come from.
+struct Attended {
+    memories: Vec<sam2::SpatialMemory>,
+    pointers: Vec<sam2::ObjectPointer>,
+    frames: Vec<usize>,
 }
 
 impl FrameCtx<'_> {
