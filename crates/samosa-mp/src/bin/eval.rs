@@ -2,7 +2,7 @@
 //! markdown table (mean IoU and mean centre error per noise level).
 //!
 //! `eval --data DIR --format lasot --holdout-every 10 --predictor cv
-//!       --predictor authors=../shared/data/reference/samosa_mp_lstm.pth --noise 0,0.03`
+//!       --predictor authors=crates/samosa-mp/weights/samosa_mp_authors.pth --noise 0,0.03`
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;

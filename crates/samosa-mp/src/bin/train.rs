@@ -1,6 +1,6 @@
 //! Trains a motion predictor on box trajectories.
 //!
-//! `RAYON_NUM_THREADS=1 train --data ../shared/data/trajectories/lasot-train --format lasot
+//! `RAYON_NUM_THREADS=1 train --data tests/data/trajectories/lasot-train --format lasot
 //!     --model lstm --loss mse+ciou --epochs 10 --batch 256 --lr 1e-3 --seed 0 --out mp.safetensors`
 //!
 //! Every `--val-every`-th sequence of each set is held out; validation runs each
