@@ -199,6 +199,20 @@ impl TrackerArgs {
         Ok(config)
     }
 
+    /// The variant `--variant` asks for, if any.
+    fn requested_variant(&self) -> Result<Option<sam2::Variant>> {
+        self.variant
+            .as_deref()
+            .map(|v| parse_variant(v).with_context(|| format!("--variant {v:?}")))
+            .transpose()
+    }
+
+    /// The checkpoint file `--checkpoint` names (a path, or a model name in
+    /// the weights folders) and the variant it must be; not a `seeded:` one.
+    fn checkpoint_file(&self) -> Result<(PathBuf, Option<sam2::Variant>)> {
+        crate::weights::resolve_checkpoint(&self.checkpoint, self.requested_variant()?)
+    }
+
     /// Makes sure the checkpoint can be loaded later without a download: a
     /// seeded one is parsed, a named one downloaded and verified if it is not
     /// there yet, a path must exist. Returns what will be loaded.
@@ -206,11 +220,7 @@ impl TrackerArgs {
         if let Some((variant, seed)) = seeded_checkpoint(&self.checkpoint)? {
             return Ok(format!("seeded {} weights (seed {seed})", variant.name()));
         }
-        let variant = match &self.variant {
-            Some(v) => Some(parse_variant(v).with_context(|| format!("--variant {v:?}"))?),
-            None => None,
-        };
-        let (checkpoint, variant) = crate::weights::resolve_checkpoint(&self.checkpoint, variant)?;
+        let (checkpoint, variant) = self.checkpoint_file()?;
         if !checkpoint.is_file() {
             // same message as `segment` and the loader
             crate::load_image_model(&checkpoint, variant, &candle_core::Device::Cpu)?;
@@ -221,8 +231,7 @@ impl TrackerArgs {
     pub fn load_model(&self) -> Result<Sam2VideoModel> {
         let device = self.device.device()?;
         if let Some((variant, seed)) = seeded_checkpoint(&self.checkpoint)? {
-            if let Some(v) = &self.variant {
-                let v = parse_variant(v).with_context(|| format!("--variant {v:?}"))?;
+            if let Some(v) = self.requested_variant()? {
                 anyhow::ensure!(
                     v == variant,
                     "--checkpoint {} names the {} variant but --variant asks for {}",
@@ -241,11 +250,7 @@ impl TrackerArgs {
             self.apply_precision(&mut model, &device)?;
             return Ok(model);
         }
-        let variant = match &self.variant {
-            Some(v) => Some(parse_variant(v).with_context(|| format!("--variant {v:?}"))?),
-            None => None,
-        };
-        let (checkpoint, variant) = crate::weights::resolve_checkpoint(&self.checkpoint, variant)?;
+        let (checkpoint, variant) = self.checkpoint_file()?;
         if !checkpoint.exists() {
             // same message as `segment`
             crate::load_image_model(&checkpoint, variant, &device)?;
@@ -324,11 +329,7 @@ impl TrackerArgs {
         if let Some((variant, seed)) = seeded_checkpoint(&self.checkpoint)? {
             return Ok(format!("seeded:{}:{seed}", variant.name()));
         }
-        let variant = match &self.variant {
-            Some(v) => Some(parse_variant(v).with_context(|| format!("--variant {v:?}"))?),
-            None => None,
-        };
-        let (path, _) = crate::weights::resolve_checkpoint(&self.checkpoint, variant)?;
+        let (path, _) = self.checkpoint_file()?;
         let name = path.file_name().map_or_else(
             || path.display().to_string(),
             |n| n.to_string_lossy().into(),
