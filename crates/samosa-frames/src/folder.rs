@@ -143,17 +143,7 @@ impl FrameSource for FolderSource {
         self.next += 1;
         let image = read_image(path)?;
         let name = path.display().to_string();
-        let (width, height) = image.dimensions();
-        if (width, height) != self.size {
-            return Err(FrameError::SizeMismatch {
-                frame: name,
-                width,
-                height,
-                first_width: self.size.0,
-                first_height: self.size.1,
-            });
-        }
-        Ok(Some(Frame { index, name, image }))
+        Frame::of_size(index, name, image, self.size).map(Some)
     }
 
     fn len(&self) -> Option<usize> {

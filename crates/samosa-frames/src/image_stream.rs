@@ -99,17 +99,7 @@ impl<R: Read> FrameSource for ImageStreamSource<R> {
         };
         self.next += 1;
         let name = self.frame_name(index);
-        let (width, height) = image.dimensions();
-        if (width, height) != self.size {
-            return Err(FrameError::SizeMismatch {
-                frame: name,
-                width,
-                height,
-                first_width: self.size.0,
-                first_height: self.size.1,
-            });
-        }
-        Ok(Some(Frame { index, name, image }))
+        Frame::of_size(index, name, image, self.size).map(Some)
     }
 
     fn len(&self) -> Option<usize> {

@@ -78,6 +78,29 @@ pub struct Frame {
     pub image: RgbImage,
 }
 
+impl Frame {
+    /// Frame `index` of a sequence whose frames are `size`; an image of
+    /// another size is [`FrameError::SizeMismatch`] naming the frame.
+    pub(crate) fn of_size(
+        index: usize,
+        name: String,
+        image: RgbImage,
+        size: (u32, u32),
+    ) -> Result<Self, FrameError> {
+        let (width, height) = image.dimensions();
+        if (width, height) != size {
+            return Err(FrameError::SizeMismatch {
+                frame: name,
+                width,
+                height,
+                first_width: size.0,
+                first_height: size.1,
+            });
+        }
+        Ok(Self { index, name, image })
+    }
+}
+
 /// Frames of one sequence, in presentation order, one at a time.
 ///
 /// [`FolderSource`] and [`Mp4Source`] are `Send`; the FFmpeg source is not

@@ -223,17 +223,7 @@ impl FrameSource for Mp4Source {
         self.last_time = Some(timestamp);
         self.delivered += 1;
         let name = format!("{} frame {}", self.path.display(), index + 1);
-        let (width, height) = image.dimensions();
-        if (width, height) != self.size {
-            return Err(FrameError::SizeMismatch {
-                frame: name,
-                width,
-                height,
-                first_width: self.size.0,
-                first_height: self.size.1,
-            });
-        }
-        Ok(Some(Frame { index, name, image }))
+        Frame::of_size(index, name, image, self.size).map(Some)
     }
 
     fn len(&self) -> Option<usize> {
