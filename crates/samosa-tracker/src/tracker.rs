@@ -359,28 +359,9 @@ impl<'m> Tracker<'m> {
         object: ObjectId,
         prompt: FramePrompt,
     ) -> Result<()> {
-        let (w, h) = self.frame_size.ok_or(TrackerError::NotInitialized)?;
-        if frame_index < self.next_frame {
-            return Err(TrackerError::PastFrame {
-                frame: frame_index,
-                next: self.next_frame,
-            });
-        }
+        let (w, h) = self.future_frame_size(frame_index)?;
         prompt.validate(w, h)?;
-        let ahead = self
-            .objects
-            .iter()
-            .any(|o| o.id == object && o.ahead.contains_key(&frame_index));
-        let queued = self
-            .pending
-            .get(&frame_index)
-            .is_some_and(|v| v.iter().any(|(id, _)| *id == object));
-        if ahead || queued {
-            return Err(TrackerError::PromptedTwice {
-                object,
-                frame: frame_index,
-            });
-        }
+        self.check_not_prompted(frame_index, object)?;
         self.pending
             .entry(frame_index)
             .or_default()
@@ -400,29 +381,10 @@ impl<'m> Tracker<'m> {
         object: ObjectId,
         prompt: &FramePrompt,
     ) -> Result<FrameResult> {
-        let (w, h) = self.frame_size.ok_or(TrackerError::NotInitialized)?;
-        if frame_index < self.next_frame {
-            return Err(TrackerError::PastFrame {
-                frame: frame_index,
-                next: self.next_frame,
-            });
-        }
+        let (w, h) = self.future_frame_size(frame_index)?;
         self.check_size(frame_index, frame, (w, h))?;
         prompt.validate(w, h)?;
-        let queued = self
-            .pending
-            .get(&frame_index)
-            .is_some_and(|v| v.iter().any(|(id, _)| *id == object));
-        let ahead = self
-            .objects
-            .iter()
-            .any(|o| o.id == object && o.ahead.contains_key(&frame_index));
-        if queued || ahead {
-            return Err(TrackerError::PromptedTwice {
-                object,
-                frame: frame_index,
-            });
-        }
+        self.check_not_prompted(frame_index, object)?;
         let feats = self.encode(frame)?;
         let result = self.start_object(object, frame_index, &feats, prompt)?;
         let o = self
@@ -449,32 +411,13 @@ impl<'m> Tracker<'m> {
         object: ObjectId,
         prompt: &FramePrompt,
     ) -> Result<FrameResult> {
-        let (w, h) = self.frame_size.ok_or(TrackerError::NotInitialized)?;
-        if frame_index < self.next_frame {
-            return Err(TrackerError::PastFrame {
-                frame: frame_index,
-                next: self.next_frame,
-            });
-        }
+        let (w, h) = self.future_frame_size(frame_index)?;
         if !self.objects.iter().any(|o| o.id == object) {
             return Err(TrackerError::UnknownObject(object));
         }
         self.check_size(frame_index, frame, (w, h))?;
         prompt.validate(w, h)?;
-        let queued = self
-            .pending
-            .get(&frame_index)
-            .is_some_and(|v| v.iter().any(|(id, _)| *id == object));
-        let ahead = self
-            .objects
-            .iter()
-            .any(|o| o.id == object && o.ahead.contains_key(&frame_index));
-        if queued || ahead {
-            return Err(TrackerError::PromptedTwice {
-                object,
-                frame: frame_index,
-            });
-        }
+        self.check_not_prompted(frame_index, object)?;
         let feats = self.encode(frame)?;
         let prompt = if self.config.center_click {
             with_center_click(prompt)
@@ -583,6 +526,39 @@ impl<'m> Tracker<'m> {
         }
         self.next_frame += 1;
         Ok(results)
+    }
+
+    /// The video's frame size, for a prompt on `frame_index`, which must
+    /// not be a frame already tracked.
+    fn future_frame_size(&self, frame_index: usize) -> Result<(u32, u32)> {
+        let size = self.frame_size.ok_or(TrackerError::NotInitialized)?;
+        if frame_index < self.next_frame {
+            return Err(TrackerError::PastFrame {
+                frame: frame_index,
+                next: self.next_frame,
+            });
+        }
+        Ok(size)
+    }
+
+    /// Refuses a second prompt of `object` on `frame_index` (queued for the
+    /// run, or conditioning ahead).
+    fn check_not_prompted(&self, frame_index: usize, object: ObjectId) -> Result<()> {
+        let queued = self
+            .pending
+            .get(&frame_index)
+            .is_some_and(|v| v.iter().any(|(id, _)| *id == object));
+        let ahead = self
+            .objects
+            .iter()
+            .any(|o| o.id == object && o.ahead.contains_key(&frame_index));
+        if queued || ahead {
+            return Err(TrackerError::PromptedTwice {
+                object,
+                frame: frame_index,
+            });
+        }
+        Ok(())
     }
 
     fn check_size(&self, idx: usize, frame: &RgbImage, first: (u32, u32)) -> Result<()> {
