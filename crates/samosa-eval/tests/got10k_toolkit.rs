@@ -11,40 +11,11 @@
 //! --test got10k_toolkit -- --nocapture` prints the agreement table.
 
 use samosa_eval::{average, score_sequence, Protocol, PytrackingRules, SequenceCurves};
-use samosa_geometry::BBox;
-use serde_json::Value;
+
+mod common;
+use common::{boxes, floats, read};
 
 const TOL: f64 = 1e-9;
-
-fn read(name: &str) -> Value {
-    let path = format!("{}/../../tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
-
-/// Boxes, `null` (the fixture's NaN) as NaN.
-fn boxes(v: &Value) -> Vec<BBox> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|b| {
-            let n: Vec<f64> = b
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|x| x.as_f64().unwrap_or(f64::NAN))
-                .collect();
-            BBox::new(n[0], n[1], n[2], n[3])
-        })
-        .collect()
-}
-
-fn floats(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect()
-}
 
 fn rules(kind: &str) -> PytrackingRules {
     match kind {

@@ -9,43 +9,12 @@
 //! result files. Every curve value and summary within 1e-6.
 
 use samosa_eval::{average, score_sequence, Protocol, PytrackingRules, SequenceCurves};
-use samosa_geometry::BBox;
 use serde_json::Value;
 
+mod common;
+use common::{boxes, floats, read};
+
 const TOL: f64 = 1e-6;
-
-fn fixture() -> Value {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../tests/fixtures/pytracking_toolkit.json"
-    );
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
-}
-
-/// Boxes, `null` (the fixture's NaN) as NaN.
-fn boxes(v: &Value) -> Vec<BBox> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|b| {
-            let n: Vec<f64> = b
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|x| x.as_f64().unwrap_or(f64::NAN))
-                .collect();
-            BBox::new(n[0], n[1], n[2], n[3])
-        })
-        .collect()
-}
-
-fn floats(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect()
-}
 
 fn close_curve(ours: &[f64], reference: &Value, what: &str) {
     let reference = floats(reference);
@@ -59,7 +28,7 @@ fn close_curve(ours: &[f64], reference: &Value, what: &str) {
 }
 
 fn check(kind: &str, rules: PytrackingRules) {
-    let fx = fixture();
+    let fx = read("pytracking_toolkit.json");
     let data = &fx["datasets"][kind];
     let mut curves: Vec<SequenceCurves> = Vec::new();
     for (i, s) in data["sequences"].as_array().unwrap().iter().enumerate() {
@@ -139,7 +108,7 @@ fn uav_matches_pytracking() {
 /// "NaNs in annotation"), which names the frame and the way out.
 #[test]
 fn nan_ground_truth_is_refused_outside_uav() {
-    let fx = fixture();
+    let fx = read("pytracking_toolkit.json");
     let s = &fx["datasets"]["uav"]["sequences"][3];
     assert_eq!(s["name"], "nan_rows");
     let gt = boxes(&s["gt"]);
