@@ -280,6 +280,83 @@ pub fn mask_to_box(mask: &[bool], width: usize, height: usize) -> Option<BBox> {
     ))
 }
 
+/// The largest 8-connected component of a row-major `width × height` mask
+/// (the first one found in row order among equally large ones); an empty
+/// mask stays empty.
+pub fn largest_component(mask: &[bool], width: usize, height: usize) -> Vec<bool> {
+    assert_eq!(
+        mask.len(),
+        width * height,
+        "mask length must be width*height"
+    );
+    let mut label = vec![0u32; mask.len()];
+    let mut stack = Vec::new();
+    let (mut best, mut best_area, mut next) = (0u32, 0usize, 0u32);
+    for start in 0..mask.len() {
+        if !mask[start] || label[start] != 0 {
+            continue;
+        }
+        next += 1;
+        label[start] = next;
+        stack.push(start);
+        let mut area = 0;
+        while let Some(p) = stack.pop() {
+            area += 1;
+            let (px, py) = (p % width, p / width);
+            for y in py.saturating_sub(1)..=(py + 1).min(height - 1) {
+                for x in px.saturating_sub(1)..=(px + 1).min(width - 1) {
+                    let q = y * width + x;
+                    if mask[q] && label[q] == 0 {
+                        label[q] = next;
+                        stack.push(q);
+                    }
+                }
+            }
+        }
+        if area > best_area {
+            (best, best_area) = (next, area);
+        }
+    }
+    label.iter().map(|&l| l != 0 && l == best).collect()
+}
+
+/// The foreground's extent as the VOT toolkit's `Mask.convert(RECTANGLE)`
+/// gives it: `(left, top, right − left, bottom − top)` in whole pixels, where
+/// `right`, `bottom` are the last foreground column and row (so the
+/// rectangle is one pixel short of the mask on each axis; `(0, 0, 0, 0)` for
+/// an empty mask).
+pub fn vot_mask_rectangle(mask: &[bool], width: usize, height: usize) -> [i64; 4] {
+    match mask_to_box(mask, width, height) {
+        None => [0; 4],
+        Some(b) => {
+            let [x0, y0, x1, y1] = b.xyxy().map(|v| v as i64);
+            [x0, y0, x1 - 1 - x0, y1 - 1 - y0]
+        }
+    }
+}
+
+/// The VOT toolkit's overlap of two whole-pixel rectangles `(x, y, w, h)`
+/// (`calculate_overlaps` without bounds): each covers the pixels `x ..= x+w−1`,
+/// `y ..= y+h−1`; 1 when the union of their extents is at most one pixel
+/// wide or tall, else intersection over union of the pixels covered (0 when
+/// neither covers any).
+pub fn vot_rectangle_overlap(a: [i64; 4], b: [i64; 4]) -> f64 {
+    let extent = |r: [i64; 4]| (r[0], r[1], r[0] + r[2] - 1, r[1] + r[3] - 1);
+    let (a, b) = (extent(a), extent(b));
+    let union = (a.0.min(b.0), a.1.min(b.1), a.2.max(b.2), a.3.max(b.3));
+    if union.0 >= union.2 || union.1 >= union.3 {
+        return 1.0;
+    }
+    let count = |r: (i64, i64, i64, i64)| ((r.2 - r.0 + 1).max(0) * (r.3 - r.1 + 1).max(0)) as f64;
+    let inter = count((a.0.max(b.0), a.1.max(b.1), a.2.min(b.2), a.3.min(b.3)));
+    let union_pixels = count(a) + count(b) - inter;
+    if union_pixels > 0.0 {
+        inter / union_pixels
+    } else {
+        0.0
+    }
+}
+
 /// Error from parsing a box written as `x,y,w,h`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ParseBoxError(pub String);
@@ -450,5 +527,87 @@ mod tests {
         assert!(!BBox::new(0.0, 0.0, 0.0, 3.0).is_valid());
         let outside = BBox::new(100.0, 100.0, 5.0, 5.0).clip(10.0, 10.0);
         assert_eq!(outside.area(), 0.0);
+    }
+
+    fn mask(w: usize, h: usize, rects: &[(usize, usize, usize, usize)]) -> Vec<bool> {
+        let mut m = vec![false; w * h];
+        for &(x0, y0, x1, y1) in rects {
+            for y in y0..y1 {
+                for x in x0..x1 {
+                    m[y * w + x] = true;
+                }
+            }
+        }
+        m
+    }
+
+    /// Rectangles and overlaps as vot-toolkit 0.7.1 gives them
+    /// (`Mask(m).convert(RegionType.RECTANGLE)`, `calculate_overlaps`).
+    #[test]
+    fn vot_rectangles_and_overlaps_match_the_toolkit() {
+        type Rects = &'static [(usize, usize, usize, usize)];
+        type Case = (Rects, Rects, [i64; 4], [i64; 4], f64);
+        let cases: [Case; 5] = [
+            (
+                &[(3, 4, 10, 12)],
+                &[(3, 4, 10, 12)],
+                [3, 4, 6, 7],
+                [3, 4, 6, 7],
+                1.0,
+            ),
+            (
+                &[(3, 4, 10, 12)],
+                &[(3, 4, 10, 12), (12, 4, 20, 6)],
+                [3, 4, 6, 7],
+                [3, 4, 16, 7],
+                0.375,
+            ),
+            (
+                &[(5, 2, 6, 9)],
+                &[(5, 2, 6, 9)],
+                [5, 2, 0, 6],
+                [5, 2, 0, 6],
+                1.0,
+            ),
+            (
+                &[(5, 2, 6, 9)],
+                &[(5, 2, 6, 9), (7, 2, 9, 9)],
+                [5, 2, 0, 6],
+                [5, 2, 3, 6],
+                0.0,
+            ),
+            (
+                &[(5, 5, 6, 6)],
+                &[(5, 5, 6, 6), (20, 15, 21, 16)],
+                [5, 5, 0, 0],
+                [5, 5, 15, 10],
+                0.0,
+            ),
+        ];
+        for (a, b, ra, rb, overlap) in cases {
+            let (a, b) = (mask(30, 20, a), mask(30, 20, b));
+            assert_eq!(vot_mask_rectangle(&a, 30, 20), ra);
+            assert_eq!(vot_mask_rectangle(&b, 30, 20), rb);
+            assert_eq!(vot_rectangle_overlap(ra, rb), overlap, "{ra:?} {rb:?}");
+        }
+        assert_eq!(vot_mask_rectangle(&[false; 6], 3, 2), [0; 4]);
+    }
+
+    /// OpenCV's `connectedComponentsWithStats(m, connectivity=8)` on this mask
+    /// labels (0,5)+(1,6) as 1, (3,3) as 2, (4,0)+(4,1) as 3; the first of the
+    /// two largest wins, as `argmax` picks it.
+    #[test]
+    fn largest_component_is_eight_connected_and_first_on_ties() {
+        let (w, h) = (8, 6);
+        let mut m = vec![false; w * h];
+        for (x, y) in [(5, 0), (6, 1), (0, 4), (1, 4), (3, 3)] {
+            m[y * w + x] = true;
+        }
+        let kept = largest_component(&m, w, h);
+        let on: Vec<usize> = (0..w * h).filter(|&p| kept[p]).collect();
+        assert_eq!(on, vec![5, w + 6]);
+        assert!(largest_component(&[false; 4], 2, 2).iter().all(|&p| !p));
+        let big = mask(8, 6, &[(0, 0, 2, 2), (4, 3, 8, 6)]);
+        assert_eq!(largest_component(&big, 8, 6), mask(8, 6, &[(4, 3, 8, 6)]));
     }
 }
