@@ -32,7 +32,10 @@ pub use error::{CheckpointError, Result, Sam2Error};
 pub use model::{is_batch_norm_counter, is_video_only_key, ImageFeatures, Sam2ImageModel};
 pub use pickle::PickleError;
 pub use postprocess::{fill_holes, logits_to_frame_mask, resize_bilinear, FrameMask};
-pub use preprocess::{normalize, preprocess_frame, resize_bicubic_pil, IMG_MEAN, IMG_STD};
+pub use preprocess::{
+    normalize, preprocess_frame, preprocess_frame_with, resize_bicubic_pil, FrameResize, IMG_MEAN,
+    IMG_STD,
+};
 pub use prompt::{FramePrompt, PromptPoint};
 pub use sam2_decoder::{AllMasks, PointLabel, Prompts};
 pub use sam2_memory::{MemoryQuery, ObjectPointer, SpatialMemory};

@@ -154,6 +154,49 @@ pub fn preprocess_frame(img: &RgbImage, size: usize, device: &Device) -> Result<
     normalize(&resize_bicubic_pil(img, size, size), device)
 }
 
+/// How a frame is resized to the model's square input.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FrameResize {
+    /// Pillow's bicubic on the 8-bit frame, as SAM 2's video loader resizes.
+    #[default]
+    PilBicubic,
+    /// Bilinear with antialiasing on the frame scaled to [0, 1] in float32
+    /// (torchvision's `F.resize` on a tensor, as DAM4SAM's tracker resizes).
+    BilinearAntialias,
+}
+
+/// A frame as the model takes it, resized by `resize` and normalized,
+/// `[1, 3, size, size]`.
+pub fn preprocess_frame_with(
+    img: &RgbImage,
+    size: usize,
+    resize: FrameResize,
+    device: &Device,
+) -> Result<Tensor> {
+    match resize {
+        FrameResize::PilBicubic => preprocess_frame(img, size, device),
+        FrameResize::BilinearAntialias => {
+            let (w, h) = (img.width() as usize, img.height() as usize);
+            let mut out = Vec::with_capacity(3 * size * size);
+            for c in 0..3 {
+                let plane: Vec<f32> = img
+                    .as_raw()
+                    .chunks_exact(3)
+                    .map(|p| p[c] as f32 / 255.0)
+                    .collect();
+                let resized = if (w, h) == (size, size) {
+                    plane
+                } else {
+                    crate::postprocess::resize_bilinear_antialias(&plane, w, h, size, size)
+                };
+                out.extend(resized.into_iter().map(|v| (v - IMG_MEAN[c]) / IMG_STD[c]));
+            }
+            Tensor::from_vec(out, (1, 3, size, size), device)
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
