@@ -57,6 +57,7 @@ fn record(frame_idx: usize, mem: &FrameOutput) -> FrameRecord {
         frame_idx,
         output: mem.clone(),
         motion_score: Some(0.5 + (frame_idx % 7) as f32 * 0.05),
+        mask_pixels: 1,
     }
 }
 

@@ -15,6 +15,9 @@ pub struct FrameRecord {
     pub output: FrameOutput,
     /// S_m of the chosen mask (IoU with the motion predictor's box), when known.
     pub motion_score: Option<f32>,
+    /// Pixels set in the frame's low-res output mask (holes filled as in the
+    /// output): 0 where the object was not seen.
+    pub mask_pixels: usize,
 }
 
 /// The conditioning frames, a window of the latest frames and an archive of older
@@ -62,6 +65,22 @@ impl MemoryBank {
         self.recent.retain(|r| r.frame_idx != f);
         self.archive.retain(|r| r.frame_idx != f);
         self.conditioning.insert(f, record);
+    }
+
+    /// Drops conditioning frame `frame_idx` (one a memory policy will no longer
+    /// pick); `false` if it was not one.
+    pub fn remove_conditioning(&mut self, frame_idx: usize) -> bool {
+        self.conditioning.remove(&frame_idx).is_some()
+    }
+
+    /// Keeps only the archived frames `keep` accepts.
+    pub fn retain_archive(&mut self, keep: impl FnMut(&FrameRecord) -> bool) {
+        self.archive.retain(keep);
+    }
+
+    /// The archived frames (older than the recent window), oldest first.
+    pub fn archive(&self) -> impl DoubleEndedIterator<Item = &FrameRecord> {
+        self.archive.iter()
     }
 
     /// The conditioning frames, in frame order.
@@ -118,6 +137,16 @@ impl MemoryBank {
             return Some(p);
         }
         self.unprompted().rev().find(|r| r.frame_idx == frame_idx)
+    }
+
+    /// The record of tracked (not conditioning) frame `frame_idx`.
+    pub fn get_tracked(&self, frame_idx: usize) -> Option<&FrameRecord> {
+        self.unprompted().rev().find(|r| r.frame_idx == frame_idx)
+    }
+
+    /// The record of conditioning frame `frame_idx`.
+    pub fn get_conditioning(&self, frame_idx: usize) -> Option<&FrameRecord> {
+        self.conditioning.get(&frame_idx)
     }
 
     /// Frames stored, the conditioning ones included.

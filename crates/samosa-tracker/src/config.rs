@@ -28,6 +28,10 @@ pub enum Method {
     /// SAMOSA: motion-predictor-guided mask choice, EDRM, TAMB.
     #[serde(rename = "samosa")]
     Samosa,
+    /// SAM2.1++ (DAM4SAM): SAM 2.1's mask choice, a distractor-resolving memory
+    /// of frames admitted by its rules beside a recent-appearance memory.
+    #[serde(rename = "dam4sam")]
+    Dam4Sam,
 }
 
 impl Method {
@@ -37,12 +41,15 @@ impl Method {
             Method::Sam21 => "sam2.1",
             Method::Samurai => "samurai",
             Method::Samosa => "samosa",
+            Method::Dam4Sam => "dam4sam",
         }
     }
 }
 
 /// The presets, by name.
-pub const PRESETS: [&str; 5] = ["sam2.1", "samurai", "samosa", "samosa_a", "samosa_b"];
+pub const PRESETS: [&str; 6] = [
+    "sam2.1", "samurai", "samosa", "samosa_a", "samosa_b", "dam4sam",
+];
 
 /// Which motion predictor guides SAMOSA's mask choice.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -122,6 +129,57 @@ pub struct PromptConfig {
     /// Add a positive click at the box centre, `(⌊x + w/2⌋, ⌊y + h/2⌋)`, to a
     /// box prompt (the published SAMOSA test scripts; one mask either way).
     pub center_click: bool,
+    /// Turn a box prompt into the SAM heads' single mask for it (no memory, no
+    /// object-score gate, upsampled to the frame and thresholded at 0) and
+    /// prompt the frame with that mask instead (DAM4SAM's initialisation).
+    pub mask_from_box: bool,
+}
+
+/// SAM2.1++ (DAM4SAM, `dam4sam_tracker.py` and `sam21pp_hiera_*.yaml`; the same
+/// for every model size): when a tracked frame enters the distractor-resolving
+/// memory (DRM), and how the memories are picked.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Dam4SamConfig {
+    /// A frame is admitted only if its chosen mask's predicted IoU exceeds this.
+    pub min_iou: f64,
+    /// ... and its mask's pixel count over the median of the last
+    /// `size_median_of` non-empty sizes lies in `[size_ratio_min, size_ratio_max]`.
+    pub size_ratio_min: f64,
+    /// Upper end of the size ratio.
+    pub size_ratio_max: f64,
+    /// The sizes of how many latest tracked frames the median is taken among.
+    pub size_window: usize,
+    /// The median is of this many latest non-empty sizes among them.
+    pub size_median_of: usize,
+    /// ... and more than this many frames passed since the last admission.
+    pub min_frames_between: usize,
+    /// ... and some alternative candidate (outside the chosen mask, its largest
+    /// 8-connected part, joined to the chosen mask) has a box overlapping the
+    /// chosen mask's box by at most this (VOT overlap).
+    pub max_alternative_overlap: f64,
+    /// DRM frames attended to (`max_cond_frames_in_attn`), the first prompted
+    /// frame and the latest one before the previous frame among them.
+    pub max_drm_in_attn: usize,
+    /// Stride of the recent-appearance memory's older frames
+    /// (`memory_temporal_stride_for_eval`).
+    pub ram_stride: usize,
+}
+
+impl Default for Dam4SamConfig {
+    fn default() -> Self {
+        Self {
+            min_iou: 0.8,
+            size_ratio_min: 0.8,
+            size_ratio_max: 1.2,
+            size_window: 300,
+            size_median_of: 10,
+            min_frames_between: 5,
+            max_alternative_overlap: 0.7,
+            max_drm_in_attn: 4,
+            ram_stride: 5,
+        }
+    }
 }
 
 /// How the candidate masks are boxed for the policies (MP, Eq. 5, EDRM,
@@ -306,9 +364,16 @@ pub struct MethodConfig {
     /// SAMURAI's Kalman-filter scoring.
     #[serde(default)]
     pub samurai: SamuraiConfig,
+    /// SAM2.1++'s memory rules.
+    #[serde(default)]
+    pub dam4sam: Dam4SamConfig,
     /// How the first frame is prompted.
     #[serde(default)]
     pub prompt: PromptConfig,
+    /// How frames are resized to the model's input (`pil_bicubic`: SAM 2's
+    /// video loader; `bilinear_antialias`: DAM4SAM's tracker).
+    #[serde(default)]
+    pub frame_resize: sam2::FrameResize,
     /// How candidate masks are boxed for the policies.
     #[serde(default)]
     pub candidates: CandidatesConfig,
@@ -325,7 +390,7 @@ pub struct MethodConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     /// A preset name that is not one of [`PRESETS`].
-    #[error("unknown preset '{0}' (expected one of: sam2.1, samurai, samosa, samosa_a, samosa_b)")]
+    #[error("unknown preset '{0}' (expected one of: sam2.1, samurai, samosa, samosa_a, samosa_b, dam4sam)")]
     UnknownPreset(String),
     /// A configuration file, override or preset that does not parse or holds an
     /// invalid value.
@@ -380,7 +445,9 @@ impl MethodConfig {
             edrm: EdrmConfig::default(),
             tamb: TambConfig::default(),
             samurai: SamuraiConfig::default(),
+            dam4sam: Dam4SamConfig::default(),
             prompt: PromptConfig::default(),
+            frame_resize: sam2::FrameResize::PilBicubic,
             candidates: CandidatesConfig::default(),
             output: OutputConfig::default(),
             precision: None,
@@ -434,6 +501,16 @@ impl MethodConfig {
                 c
             }
             "samosa" => samosa("samosa"),
+            "dam4sam" => {
+                let mut c = Self {
+                    method: Method::Dam4Sam,
+                    min_obj_score_logits: 0.0,
+                    ..samosa("dam4sam")
+                };
+                c.prompt.mask_from_box = true;
+                c.frame_resize = sam2::FrameResize::BilinearAntialias;
+                c
+            }
             "samosa_a" => published("samosa_a", 0.0, (0.1, 0.1, 0.4), RecoveryPick::First),
             "samosa_b" => published("samosa_b", 0.05, (0.4, 0.4, 0.6), RecoveryPick::BestScore),
             other => return Err(ConfigError::UnknownPreset(other.into())),
@@ -557,12 +634,22 @@ impl MethodConfig {
                 "edrm",
                 "tamb",
                 "samurai",
+                "dam4sam",
                 "candidates",
             ],
-            Method::Samurai => vec!["modules", "mp", "selection", "edrm", "tamb"],
+            Method::Samurai => vec!["modules", "mp", "selection", "edrm", "tamb", "dam4sam"],
+            Method::Dam4Sam => vec![
+                "modules",
+                "mp",
+                "selection",
+                "edrm",
+                "tamb",
+                "samurai",
+                "candidates",
+            ],
             Method::Samosa => {
                 let m = &self.modules;
-                let mut unused = vec!["samurai"];
+                let mut unused = vec!["samurai", "dam4sam"];
                 if !(m.mp || (m.tamb && self.tamb.use_motion)) {
                     unused.push("mp");
                 }
@@ -710,9 +797,14 @@ impl BaseChoice {
 fn method_names() -> String {
     format!(
         "must be one of {}",
-        [Method::Sam21, Method::Samurai, Method::Samosa]
-            .map(|m| format!("\"{}\"", m.name()))
-            .join(", ")
+        [
+            Method::Sam21,
+            Method::Samurai,
+            Method::Samosa,
+            Method::Dam4Sam
+        ]
+        .map(|m| format!("\"{}\"", m.name()))
+        .join(", ")
     )
 }
 

@@ -57,16 +57,17 @@ mod validate;
 
 pub use bank::{FrameRecord, MemoryBank};
 pub use config::{
-    BoxConvention, CandidatesConfig, ConfigError, FirstFrameBox, HistoryRule, Method, MethodConfig,
-    Modules, MotionBackend, MotionConfig, OutputConfig, PromptConfig, SamuraiConfig,
-    SelectionConfig, MAX_CONFIG_BYTES, PRESETS,
+    BoxConvention, CandidatesConfig, ConfigError, Dam4SamConfig, FirstFrameBox, HistoryRule,
+    Method, MethodConfig, Modules, MotionBackend, MotionConfig, OutputConfig, PromptConfig,
+    SamuraiConfig, SelectionConfig, MAX_CONFIG_BYTES, PRESETS,
 };
 pub use features::{binary_masks, pooled_features, pooled_features_with};
 pub use methods::{mask_policy, memory_policy, samosa_mask};
 pub use offline::{propagation_order, track_clip};
 pub use policy::{
-    argmax, frame_scores, CandidateView, MaskChoice, MaskPolicy, MemoryPolicy, MemorySelection,
-    PolicyResult, Sam21, SamosaMask, SamuraiMask, TambMemory,
+    argmax, frame_scores, Admission, CandidateView, Dam4SamMemory, FrameOutcome, MaskChoice,
+    MaskPolicy, MemoryPolicy, MemorySelection, PolicyResult, Sam21, SamosaMask, SamuraiMask,
+    TambMemory,
 };
 pub use prompts::{parse_prompts, PromptSpec, PromptsError, MAX_OBJECT_ID};
 pub use replay::{Decision, Replay, ReplayError};

@@ -27,6 +27,12 @@ pub enum ReplayError {
     /// A tensor operation failed.
     #[error(transparent)]
     Candle(#[from] candle_core::Error),
+    /// A method whose decisions a candidate stream cannot replay.
+    #[error(
+        "method {0} cannot be replayed: its candidates depend on the memories it \
+         admits, which a recorded stream does not follow (run it on frames instead)"
+    )]
+    MemoryDependent(&'static str),
     /// Frames out of order.
     #[error("frame {got} given where frame {expected} was expected")]
     Order {
@@ -126,6 +132,9 @@ impl Replay {
         num_frames: Option<usize>,
     ) -> Result<Self, ReplayError> {
         header.validate()?;
+        if method.method == crate::Method::Dam4Sam {
+            return Err(ReplayError::MemoryDependent(method.method.name()));
+        }
         let sam21 = Sam21::new(7, 16, num_frames);
         let mask_policy = methods::mask_policy(method, false)?;
         let memory_policy = methods::memory_policy(method, sam21);
@@ -213,8 +222,9 @@ impl Replay {
                 0
             };
             self.mask_policy.on_prompt(&view, chosen)?;
+            let pixels = count_set(&bits[chosen]);
             self.bank
-                .add_conditioning(self.record(0, &f.iou, chosen, f.obj, None));
+                .add_conditioning(self.record(0, &f.iou, chosen, f.obj, None, pixels));
             (MaskChoice::index(chosen), Vec::new())
         } else {
             let sel = self.memory_policy.select(f.frame, &self.bank);
@@ -226,7 +236,15 @@ impl Replay {
                 .collect();
             let mut choice = self.mask_policy.choose(&view, &self.bank)?;
             choice.index = choice.index.min(m - 1);
-            let record = self.record(f.frame, &f.iou, choice.index, f.obj, choice.motion_score);
+            let pixels = count_set(&bits[choice.index]);
+            let record = self.record(
+                f.frame,
+                &f.iou,
+                choice.index,
+                f.obj,
+                choice.motion_score,
+                pixels,
+            );
             let policy = &self.memory_policy;
             self.bank.push_keeping(record, |r| policy.keep(r));
             (choice, memories)
@@ -252,6 +270,7 @@ impl Replay {
         chosen: usize,
         obj: f32,
         motion_score: Option<f32>,
+        mask_pixels: usize,
     ) -> FrameRecord {
         let p = &self.placeholder;
         FrameRecord {
@@ -265,6 +284,7 @@ impl Replay {
                 iou: iou[chosen],
             },
             motion_score,
+            mask_pixels,
         }
     }
 
@@ -337,4 +357,9 @@ impl Replay {
         let mask: Vec<bool> = up.iter().map(|&x| x > 0.0).collect();
         mask_to_box(&mask, w, h)
     }
+}
+
+/// Pixels set in a stream mask.
+fn count_set(bits: &[bool]) -> usize {
+    bits.iter().filter(|&&b| b).count()
 }

@@ -10,12 +10,12 @@ pub use crate::results::{FrameResult, StepTimes};
 use crate::bank::{FrameRecord, MemoryBank};
 use crate::config::{BoxConvention, MethodConfig, OutputConfig};
 use crate::methods;
-use crate::policy::{MaskChoice, MaskPolicy, MemoryPolicy, Sam21};
+use crate::policy::{Admission, FrameOutcome, MaskChoice, MaskPolicy, MemoryPolicy, Sam21};
 use crate::stream::{bbox_to_pixel_box, rle_encode, FeatureMap, MaskShape, StreamFrame};
 use candle_core::{Device, Tensor};
 use image::RgbImage;
-use sam2::preprocess_frame;
-use sam2::{fill_holes, logits_to_frame_mask};
+use sam2::preprocess_frame_with;
+use sam2::{fill_holes, logits_to_frame_mask, FrameMask};
 use sam2::{FramePrompt, FrameQuery, Sam2VideoModel};
 use samosa_geometry::BBox;
 use std::collections::BTreeMap;
@@ -42,6 +42,11 @@ pub struct TrackerConfig {
     /// Add a positive click at a box prompt's centre (the method's
     /// `prompt.center_click`).
     pub center_click: bool,
+    /// Prompt with the SAM heads' mask for a box instead of the box (the
+    /// method's `prompt.mask_from_box`).
+    pub mask_from_box: bool,
+    /// How frames are resized to the model's input (the method's `frame_resize`).
+    pub frame_resize: sam2::FrameResize,
     /// Fill [`FrameResult::stream`] with what the policies read (for
     /// `samosa track --record-stream`).
     pub record_stream: bool,
@@ -56,6 +61,8 @@ impl Default for TrackerConfig {
             candidate_boxes: BoxConvention::PixelEdges,
             output: OutputConfig::default(),
             center_click: false,
+            mask_from_box: false,
+            frame_resize: sam2::FrameResize::PilBicubic,
             record_stream: false,
         }
     }
@@ -235,6 +242,8 @@ impl<'m> Tracker<'m> {
             candidate_boxes: method.candidates.box_convention,
             output: method.output.clone(),
             center_click: method.prompt.center_click,
+            mask_from_box: method.prompt.mask_from_box,
+            frame_resize: method.frame_resize,
             ..config
         };
         let large = model.config().variant == Some(sam2::Variant::Large);
@@ -485,7 +494,7 @@ impl<'m> Tracker<'m> {
         let size = self.model.config().image_size;
         let mut shared = StepTimes::default();
         let clock = Instant::now();
-        let input = preprocess_frame(frame, size, &self.device)?;
+        let input = preprocess_frame_with(frame, size, self.config.frame_resize, &self.device)?;
         self.device.synchronize()?;
         shared.preprocess = clock.elapsed().as_secs_f64();
         let clock = Instant::now();
@@ -577,16 +586,19 @@ impl<'m> Tracker<'m> {
 
     fn encode(&self, frame: &RgbImage) -> Result<sam2::ImageFeatures> {
         let size = self.model.config().image_size;
-        Ok(self
-            .model
-            .image
-            .encode_image(&preprocess_frame(frame, size, &self.device)?)?)
+        Ok(self.model.image.encode_image(&preprocess_frame_with(
+            frame,
+            size,
+            self.config.frame_resize,
+            &self.device,
+        )?)?)
     }
 
     fn recycle(&mut self, o: ObjectTrack<'m>) {
-        let mut mask = o.mask_policy;
+        let (mut mask, mut memory) = (o.mask_policy, o.memory_policy);
         mask.reset();
-        self.spare.push((mask, o.memory_policy));
+        memory.reset();
+        self.spare.push((mask, memory));
     }
 
     /// Object `id`'s conditioning frame `idx` from `prompt` alone (no memory): a
@@ -649,6 +661,23 @@ impl ObjectTrack<'_> {
         }
         let (w, h) = ctx.size;
         let prompts = prompt.to_model_prompts(w, h, size, ctx.device)?;
+        if ctx.config.mask_from_box && prompt.points.is_empty() && prompt.bbox.is_some() {
+            // the SAM heads' single mask for the box, whatever the object score
+            // says, at frame size: the frame's prompt is that mask
+            let query = FrameQuery::prompted(&prompts, prompt.num_points())
+                .with_num_frames(ctx.config.num_frames)
+                .with_min_obj_score_logits(f32::NEG_INFINITY);
+            let from_box = ctx.model.frame_candidates(feats, &query)?;
+            let low = from_box.low_res.narrow(1, 0, 1)?.squeeze(1)?.squeeze(0)?;
+            let mask = logits_to_frame_mask(&low, w as usize, h as usize, 0)?;
+            let mask = FramePrompt::from_mask(mask)
+                .mask_input(size, ctx.device)?
+                .expect("a mask prompt");
+            let cand = ctx
+                .model
+                .mask_candidates(feats, &mask, ctx.config.min_obj_score_logits)?;
+            return Ok((cand, 0));
+        }
         let query = FrameQuery::prompted(&prompts, prompt.num_points())
             .with_num_frames(ctx.config.num_frames)
             .with_min_obj_score_logits(ctx.config.min_obj_score_logits);
@@ -708,6 +737,7 @@ impl ObjectTrack<'_> {
             frame_idx: idx,
             output,
             motion_score: None,
+            mask_pixels: positive_pixels(&filled)?,
         });
         let mut result = ctx.result(
             self,
@@ -748,7 +778,7 @@ impl ObjectTrack<'_> {
         // select memories, decode, choose
         let attended = self.select_memories(idx)?;
         let query = FrameQuery::tracked(&attended.memories, &attended.pointers)
-            .with_num_frames(ctx.config.num_frames)
+            .with_num_frames(attended.num_frames.or(ctx.config.num_frames))
             .with_min_obj_score_logits(ctx.config.min_obj_score_logits);
         let cand = ctx.model.frame_candidates(feats, &query)?;
         lap(&mut times.memory_attention_and_decoder)?;
@@ -768,22 +798,51 @@ impl ObjectTrack<'_> {
         } else {
             None
         };
+        // where the frame's memory goes
+        let chosen = cand
+            .low_res
+            .narrow(1, choice.index, 1)?
+            .squeeze(1)?
+            .squeeze(0)?;
+        let filled = ctx.filled(&chosen)?;
+        let mask = ctx.frame_mask(&filled)?;
+        let admission = self.memory_policy.admit(&FrameOutcome {
+            frame_idx: idx,
+            multimask: cand.multimask,
+            iou: &cand.iou,
+            chosen: choice.index,
+            low_res: &cand.low_res,
+            mask: &mask,
+        })?;
         lap(&mut times.policy)?;
-        // commit: the chosen mask's memory into the bank
-        let output = ctx.model.commit(feats, &cand, choice.index, false, None)?;
+        // commit: the chosen mask's memory into the bank (encoded as a prompted
+        // frame's, from the binarized output mask, where it is kept as one)
+        let as_conditioning = admission == Admission::Conditioning;
+        let output = ctx.model.commit(
+            feats,
+            &cand,
+            choice.index,
+            as_conditioning,
+            as_conditioning.then_some(&filled),
+        )?;
         lap(&mut times.memory_encoder)?;
-        let low = output.low_res.clone();
         let record = FrameRecord {
             frame_idx: idx,
             output,
             motion_score: choice.motion_score,
+            mask_pixels: positive_pixels(&filled)?,
         };
-        let policy = &self.memory_policy;
-        self.bank.push_keeping(record, |r| policy.keep(r));
-        let filled = ctx.filled(&low)?;
-        let mut result = ctx.result(
+        if as_conditioning {
+            self.bank.add_conditioning(record);
+        } else {
+            let policy = &self.memory_policy;
+            self.bank.push_keeping(record, |r| policy.keep(r));
+        }
+        self.memory_policy.maintain(&mut self.bank);
+        let mut result = ctx.result_with_mask(
             self,
             idx,
+            mask,
             &filled,
             &cand.iou,
             choice,
@@ -819,6 +878,7 @@ impl ObjectTrack<'_> {
             memories,
             pointers,
             frames: sel.memories.iter().map(|&(f, _)| f).collect(),
+            num_frames: sel.num_frames,
         })
     }
 
@@ -853,7 +913,7 @@ impl ObjectTrack<'_> {
             &attended.memories,
             &attended.pointers,
         )
-        .with_num_frames(ctx.config.num_frames)
+        .with_num_frames(attended.num_frames.or(ctx.config.num_frames))
         .with_min_obj_score_logits(ctx.config.min_obj_score_logits);
         let corrected = ctx.model.frame_candidates(feats, &query)?;
         let chosen = if corrected.multimask {
@@ -871,6 +931,19 @@ struct Attended {
     memories: Vec<sam2::SpatialMemory>,
     pointers: Vec<sam2::ObjectPointer>,
     frames: Vec<usize>,
+    /// The video length the pointers' encoding is normalized by, where the
+    /// memory policy fixes it.
+    num_frames: Option<usize>,
+}
+
+/// Pixels set (logit > 0) in a low-res mask.
+fn positive_pixels(low_res: &Tensor) -> Result<usize> {
+    Ok(low_res
+        .flatten_all()?
+        .to_vec1::<f32>()?
+        .iter()
+        .filter(|&&v| v > 0.0)
+        .count())
 }
 
 impl FrameCtx<'_> {
@@ -981,6 +1054,12 @@ impl FrameCtx<'_> {
         })
     }
 
+    /// The frame-size mask of (hole-filled) low-res logits.
+    fn frame_mask(&self, low_res: &Tensor) -> Result<FrameMask> {
+        let (w, h) = self.size;
+        Ok(logits_to_frame_mask(low_res, w as usize, h as usize, 0)?)
+    }
+
     fn result(
         &self,
         object: &ObjectTrack,
@@ -990,8 +1069,23 @@ impl FrameCtx<'_> {
         choice: MaskChoice,
         obj: f32,
     ) -> Result<FrameResult> {
+        let mask = self.frame_mask(low_res)?;
+        self.result_with_mask(object, frame_idx, mask, low_res, iou, choice, obj)
+    }
+
+    /// The frame's result, its frame-size `mask` already made from `low_res`.
+    #[allow(clippy::too_many_arguments)]
+    fn result_with_mask(
+        &self,
+        object: &ObjectTrack,
+        frame_idx: usize,
+        mask: FrameMask,
+        low_res: &Tensor,
+        iou: &[f32],
+        choice: MaskChoice,
+        obj: f32,
+    ) -> Result<FrameResult> {
         let (w, h) = self.size;
-        let mask = logits_to_frame_mask(low_res, w as usize, h as usize, 0)?;
         let present = obj > self.config.min_obj_score_logits;
         let bbox = if present { mask.bbox() } else { None };
         let size = self.model.config().image_size as f64;

@@ -9,7 +9,8 @@
 //! | bounds | `edrm.max_second_difference` | finite, > 0 |
 //! | logits | `min_obj_score_logits` | finite |
 //! | counts | `mp.context_len`, `edrm.prototype_len`, `tamb.candidates`, `num_memories` | 1 ..= 1000 (each is frames kept in memory) |
-//! | frame offsets | `tamb.first_lag`, `tamb.min_frame` | 1 ..= 10,000,000 |
+//! | frame offsets | `tamb.first_lag`, `tamb.min_frame`, `dam4sam.ram_stride` | 1 ..= 10,000,000 |
+//! | DAM4SAM | `dam4sam.min_iou`, `max_alternative_overlap` in [0, 1]; `size_ratio_min` ≤ `size_ratio_max`, both ≥ 0; `size_window`, `size_median_of` 1 ..= 1000; `min_frames_between` 0 ..= 10,000,000; `max_drm_in_attn` 2 ..= 6 | |
 //!
 //! `samurai.memory.*` are checked as `tamb.*`; `samurai.stable_frames_threshold`
 //! is a frame offset that may be 0 (the Kalman filter weighs in from the start).
@@ -21,6 +22,9 @@ use tamb::TambConfig;
 pub const MAX_KEPT: usize = 1000;
 /// The largest frame offset (`first_lag`, `min_frame`).
 pub const MAX_FRAME_OFFSET: usize = 10_000_000;
+/// The most DRM frames attended to: SAM 2.1's `num_maskmem` (7) less one,
+/// so that the recent-appearance memory keeps a slot.
+pub const MAX_DRM_IN_ATTN: usize = 6;
 
 struct Checker {
     problems: Vec<String>,
@@ -139,6 +143,33 @@ impl MethodConfig {
             ));
         }
         c.tamb("samurai.memory", &m.memory);
+        let d = &self.dam4sam;
+        c.unit("dam4sam.min_iou", d.min_iou);
+        c.unit("dam4sam.max_alternative_overlap", d.max_alternative_overlap);
+        c.weight("dam4sam.size_ratio_min", d.size_ratio_min);
+        c.weight("dam4sam.size_ratio_max", d.size_ratio_max);
+        if d.size_ratio_min > d.size_ratio_max {
+            c.problems.push(format!(
+                "dam4sam.size_ratio_min = {} > dam4sam.size_ratio_max = {}: the range is empty",
+                d.size_ratio_min, d.size_ratio_max
+            ));
+        }
+        c.count("dam4sam.size_window", d.size_window, MAX_KEPT);
+        c.count("dam4sam.size_median_of", d.size_median_of, MAX_KEPT);
+        if d.min_frames_between > MAX_FRAME_OFFSET {
+            c.problems.push(format!(
+                "dam4sam.min_frames_between = {}: must be in 0 ..= {MAX_FRAME_OFFSET}",
+                d.min_frames_between
+            ));
+        }
+        if !(2..=MAX_DRM_IN_ATTN).contains(&d.max_drm_in_attn) {
+            c.problems.push(format!(
+                "dam4sam.max_drm_in_attn = {}: must be in 2 ..= {MAX_DRM_IN_ATTN} (the first \
+                 prompted frame and the latest admitted one, at most num_maskmem − 1)",
+                d.max_drm_in_attn
+            ));
+        }
+        c.count("dam4sam.ram_stride", d.ram_stride, MAX_FRAME_OFFSET);
         if c.problems.is_empty() {
             Ok(())
         } else {

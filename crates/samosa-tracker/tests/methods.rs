@@ -923,9 +923,26 @@ fn samosa_is_the_default_and_the_echo_marks_what_the_method_does_not_read() {
             .map(|w| w[1].trim_matches(['[', ']']).to_string())
             .collect()
     };
-    assert_eq!(marked(&c), ["samurai"]);
+    assert_eq!(marked(&c), ["samurai", "dam4sam"]);
     assert_eq!(
         marked(&preset("sam2.1")),
+        [
+            "modules",
+            "mp",
+            "selection",
+            "edrm",
+            "tamb",
+            "samurai",
+            "dam4sam",
+            "candidates"
+        ]
+    );
+    assert_eq!(
+        marked(&preset("samurai")),
+        ["modules", "mp", "selection", "edrm", "tamb", "dam4sam"]
+    );
+    assert_eq!(
+        marked(&preset("dam4sam")),
         [
             "modules",
             "mp",
@@ -937,12 +954,8 @@ fn samosa_is_the_default_and_the_echo_marks_what_the_method_does_not_read() {
         ]
     );
     assert_eq!(
-        marked(&preset("samurai")),
-        ["modules", "mp", "selection", "edrm", "tamb"]
-    );
-    assert_eq!(
         marked(&with("samosa", &["modules.edrm=false", "modules.mp=false"])),
-        ["selection", "edrm", "samurai"],
+        ["selection", "edrm", "samurai", "dam4sam"],
         "TAMB's motion cue still runs the predictor"
     );
     let c = with(
@@ -953,7 +966,10 @@ fn samosa_is_the_default_and_the_echo_marks_what_the_method_does_not_read() {
             "modules.tamb=false",
         ],
     );
-    assert_eq!(marked(&c), ["mp", "selection", "tamb", "samurai"]);
+    assert_eq!(
+        marked(&c),
+        ["mp", "selection", "tamb", "samurai", "dam4sam"]
+    );
     // the marks are comments: the echo reads back to the same configuration
     let again = MethodConfig::resolve_text(None, None, Some(("echo", &c.to_toml())), &[]).unwrap();
     assert_eq!(again, c);

@@ -18,6 +18,7 @@ fn record(frame_idx: usize) -> FrameRecord {
             iou: 0.9,
         },
         motion_score: None,
+        mask_pixels: 1,
     }
 }
 

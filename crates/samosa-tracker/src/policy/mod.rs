@@ -2,10 +2,12 @@
 //! candidate mask a frame keeps ([`MaskPolicy`]) and which stored frames the
 //! next frame attends to ([`MemoryPolicy`]). One module per method.
 
+mod dam4sam;
 mod sam21;
 mod samosa;
 mod samurai;
 
+pub use dam4sam::Dam4SamMemory;
 pub use sam21::Sam21;
 pub use samosa::frame_scores;
 pub use samosa::{SamosaMask, TambMemory};
@@ -13,6 +15,7 @@ pub use samurai::SamuraiMask;
 
 use crate::bank::{FrameRecord, MemoryBank};
 use candle_core::Tensor;
+use sam2::FrameMask;
 use samosa_geometry::BBox;
 
 /// The candidates of one frame, as a policy sees them.
@@ -98,6 +101,38 @@ pub struct MemorySelection {
     pub memories: Vec<(usize, usize)>,
     /// Frames whose object pointers are used, in attention order.
     pub pointers: Vec<usize>,
+    /// The video length the pointers' temporal encoding is normalized by, where
+    /// the method fixes it (DAM4SAM's streaming predictor counts the frames
+    /// seen so far); `None`: the run's own.
+    pub num_frames: Option<usize>,
+}
+
+/// A tracked frame's outcome, as a memory policy sees it when deciding where
+/// the frame's memory goes ([`MemoryPolicy::admit`]).
+#[derive(Debug, Clone, Copy)]
+pub struct FrameOutcome<'a> {
+    /// The frame's index.
+    pub frame_idx: usize,
+    /// Whether the frame chose among the multimask candidates.
+    pub multimask: bool,
+    /// SAM's predicted IoU of each candidate.
+    pub iou: &'a [f32],
+    /// The candidate kept.
+    pub chosen: usize,
+    /// Low-res logits of the candidates, `[1, M, 256, 256]`.
+    pub low_res: &'a Tensor,
+    /// The frame's output mask at frame size.
+    pub mask: &'a FrameMask,
+}
+
+/// Where a tracked frame's memory goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Admission {
+    /// Among the recent frames (every method's default).
+    Recent,
+    /// Kept as a conditioning frame: its memory encoded from the binarized
+    /// mask, as a prompted frame's is (DAM4SAM's distractor-resolving memory).
+    Conditioning,
 }
 
 /// Which stored memories and object pointers a frame attends to.
@@ -115,6 +150,16 @@ pub trait MemoryPolicy: Send {
     fn keep(&self, _record: &FrameRecord) -> bool {
         false
     }
+    /// Where a tracked frame's memory goes, once its mask is chosen.
+    fn admit(&mut self, _frame: &FrameOutcome) -> PolicyResult<Admission> {
+        Ok(Admission::Recent)
+    }
+    /// Called after each frame entered the bank: drops what the policy will
+    /// never pick again (bounding what [`Self::keep`] and
+    /// [`Admission::Conditioning`] hold).
+    fn maintain(&mut self, _bank: &mut MemoryBank) {}
+    /// Forgets everything (a new video, or the object removed).
+    fn reset(&mut self) {}
 }
 
 /// Index of the largest value, the first one on ties (as `torch.argmax`).
