@@ -26,6 +26,66 @@ pub struct Args {
     /// Times each module of the per-module table is run (the median is shown).
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..))]
     module_repeats: u64,
+    /// Do not time SAM 2.1 on the same frames after another method (the
+    /// ΔLatency line, the SAMOSA paper's column, is then not printed).
+    #[arg(long)]
+    no_baseline: bool,
+}
+
+/// One timed run: the step times after the warm-up, the products' FLOP, and
+/// the memory once warm and at the end.
+struct Timed {
+    steps: Vec<StepTimes>,
+    flops: u64,
+    warm: MemoryNow,
+    end: MemoryNow,
+}
+
+fn memory_now(tracker: &samosa_tracker::Tracker) -> MemoryNow {
+    MemoryNow {
+        process_mb: sam2_nn::kernels::process_memory_mb(),
+        bank_frames: tracker.bank().len(),
+        bank_mb: tracker.bank().tensor_bytes() as f64 / 1e6,
+    }
+}
+
+/// Runs `tracker` over the looped `frames`: `warmup` frames, then `steps` timed.
+fn time_run(
+    tracker: &mut samosa_tracker::Tracker,
+    frames: &[image::RgbImage],
+    prompt: &sam2::FramePrompt,
+    warmup: usize,
+    steps: usize,
+    label: &str,
+) -> Result<Timed> {
+    tracker
+        .init(&frames[0], prompt)
+        .with_context(|| format!("the first frame ({label})"))?;
+    let bar = indicatif::ProgressBar::new((warmup + steps) as u64);
+    let mut timed = Vec::with_capacity(steps);
+    let mut flops = 0u64;
+    // the process's memory and the bank's size once warm and at the end: a long run
+    // should hold both flat once the bank is full
+    let mut warm = memory_now(tracker);
+    for i in 1..=warmup + steps {
+        let before = sam2_nn::kernels::flop_count();
+        let r = tracker.step(&frames[i % frames.len()])?;
+        if i == warmup {
+            warm = memory_now(tracker);
+        }
+        if i > warmup {
+            timed.push(r.times);
+            flops += sam2_nn::kernels::flop_count() - before;
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(Timed {
+        steps: timed,
+        flops,
+        warm,
+        end: memory_now(tracker),
+    })
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -53,33 +113,20 @@ pub fn run(args: Args) -> Result<()> {
     anyhow::ensure!(!frames.is_empty(), "{}: no frames", path.display());
     let model = args.tracker.load_model()?;
     let mut tracker = args.tracker.build(&model, None)?;
-    tracker
-        .init(&frames[0], &prompt)
-        .with_context(|| format!("the first frame of {}", path.display()))?;
-    let bar = indicatif::ProgressBar::new((args.warmup + args.steps) as u64);
-    let mut timed: Vec<StepTimes> = Vec::new();
-    let mut flops = 0u64;
-    // the process's memory and the bank's size once warm and at the end: a long run
-    // should hold both flat once the bank is full
-    let memory_now = |tracker: &samosa_tracker::Tracker| MemoryNow {
-        process_mb: sam2_nn::kernels::process_memory_mb(),
-        bank_frames: tracker.bank().len(),
-        bank_mb: tracker.bank().tensor_bytes() as f64 / 1e6,
-    };
-    let mut warm = memory_now(&tracker);
-    for i in 1..=args.warmup + args.steps {
-        let before = sam2_nn::kernels::flop_count();
-        let r = tracker.step(&frames[i % frames.len()])?;
-        if i == args.warmup {
-            warm = memory_now(&tracker);
-        }
-        if i > args.warmup {
-            timed.push(r.times);
-            flops += sam2_nn::kernels::flop_count() - before;
-        }
-        bar.inc(1);
-    }
-    bar.finish_and_clear();
+    let Timed {
+        steps: timed,
+        flops,
+        warm,
+        end,
+    } = time_run(
+        &mut tracker,
+        &frames,
+        &prompt,
+        args.warmup,
+        args.steps,
+        method.method.name(),
+    )
+    .with_context(|| path.display().to_string())?;
     let part = |f: fn(&StepTimes) -> f64| median(timed.iter().map(f).collect());
     let total = part(|t| t.total());
     outln!(
@@ -117,7 +164,6 @@ pub fn run(args: Args) -> Result<()> {
         "products per step: {step_gflop:.0} GFLOP, {:.0} GFLOP/s over the whole step",
         step_gflop / total
     );
-    let end = memory_now(&tracker);
     outln!(
         "memory after the {} warm-up frames: {}\nmemory after all {} frames:     {}",
         args.warmup,
@@ -125,6 +171,27 @@ pub fn run(args: Args) -> Result<()> {
         args.warmup + args.steps,
         end
     );
+    if method.method != samosa_tracker::Method::Sam21 && !args.no_baseline {
+        let sam21 = samosa_tracker::MethodConfig::for_method(samosa_tracker::Method::Sam21);
+        let mut baseline = args.tracker.build_method(&model, None, &sam21)?;
+        let base = time_run(
+            &mut baseline,
+            &frames,
+            &prompt,
+            args.warmup,
+            args.steps,
+            "sam2.1",
+        )?;
+        let base_total = median(base.steps.iter().map(|t| t.total()).collect());
+        outln!(
+            "ΔLatency over sam2.1 on the same frames and model: {:+.1} ms per frame \
+             ({} {:.1} ms, sam2.1 {:.1} ms)",
+            1e3 * (total - base_total),
+            method.method.name(),
+            1e3 * total,
+            1e3 * base_total
+        );
+    }
     module_table(&model, &tracker, &frames[0], args.module_repeats as usize)?;
     Ok(())
 }

@@ -17,6 +17,8 @@ pub enum MethodArg {
     Samurai,
     /// SAMOSA: motion-predictor-guided mask choice, EDRM, TAMB.
     Samosa,
+    /// SAM2.1++ (DAM4SAM): SAM 2.1's mask choice, distractor-resolving memory.
+    Dam4sam,
 }
 
 impl From<MethodArg> for Method {
@@ -25,6 +27,7 @@ impl From<MethodArg> for Method {
             MethodArg::Sam21 => Method::Sam21,
             MethodArg::Samurai => Method::Samurai,
             MethodArg::Samosa => Method::Samosa,
+            MethodArg::Dam4sam => Method::Dam4Sam,
         }
     }
 }
@@ -281,6 +284,17 @@ impl TrackerArgs {
         model: &'m Sam2VideoModel,
         num_frames: Option<usize>,
     ) -> Result<Tracker<'m>> {
+        self.build_method(model, num_frames, &self.method_config()?)
+    }
+
+    /// [`Self::build`] with another method configuration (the rest of the
+    /// run's settings kept): `bench`'s SAM 2.1 baseline.
+    pub fn build_method<'m>(
+        &self,
+        model: &'m Sam2VideoModel,
+        num_frames: Option<usize>,
+        method: &samosa_tracker::MethodConfig,
+    ) -> Result<Tracker<'m>> {
         let config = TrackerConfig {
             fill_hole_area: if self.no_fill_holes {
                 0
@@ -290,7 +304,7 @@ impl TrackerArgs {
             num_frames,
             ..TrackerConfig::default()
         };
-        Ok(Tracker::from_config(model, config, &self.method_config()?)?)
+        Ok(Tracker::from_config(model, config, method)?)
     }
 
     /// Writes the effective configuration to `dir/config.toml`.
