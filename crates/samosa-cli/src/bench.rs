@@ -26,8 +26,9 @@ pub struct Args {
     /// Times each module of the per-module table is run (the median is shown).
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..))]
     module_repeats: u64,
-    /// Do not time SAM 2.1 on the same frames after another method (the
-    /// ΔLatency line, the SAMOSA paper's column, is then not printed).
+    /// Do not time SAM 2.1 in turn with another method on the same frames (the
+    /// ΔLatency line, the SAMOSA paper's column, is then not printed; with the
+    /// baseline, the process's memory figures hold both trackers).
     #[arg(long)]
     no_baseline: bool,
 }
@@ -49,43 +50,53 @@ fn memory_now(tracker: &samosa_tracker::Tracker) -> MemoryNow {
     }
 }
 
-/// Runs `tracker` over the looped `frames`: `warmup` frames, then `steps` timed.
-fn time_run(
-    tracker: &mut samosa_tracker::Tracker,
+/// Runs each of `trackers` (with its label) over the looped `frames`:
+/// `warmup` frames, then `steps` timed. The trackers take turns frame by
+/// frame, so a drift of the machine's speed (clock, a neighbour's load)
+/// falls on all of them alike and their per-frame differences stay fair.
+fn time_runs(
+    trackers: &mut [(&str, samosa_tracker::Tracker)],
     frames: &[image::RgbImage],
     prompt: &sam2::FramePrompt,
     warmup: usize,
     steps: usize,
-    label: &str,
-) -> Result<Timed> {
-    tracker
-        .init(&frames[0], prompt)
-        .with_context(|| format!("the first frame ({label})"))?;
+) -> Result<Vec<Timed>> {
+    for (label, tracker) in trackers.iter_mut() {
+        tracker
+            .init(&frames[0], prompt)
+            .with_context(|| format!("the first frame ({label})"))?;
+    }
     let bar = indicatif::ProgressBar::new((warmup + steps) as u64);
-    let mut timed = Vec::with_capacity(steps);
-    let mut flops = 0u64;
-    // the process's memory and the bank's size once warm and at the end: a long run
-    // should hold both flat once the bank is full
-    let mut warm = memory_now(tracker);
+    let mut runs: Vec<Timed> = trackers
+        .iter()
+        .map(|(_, t)| Timed {
+            steps: Vec::with_capacity(steps),
+            flops: 0,
+            warm: memory_now(t),
+            end: memory_now(t),
+        })
+        .collect();
     for i in 1..=warmup + steps {
-        let before = sam2_nn::kernels::flop_count();
-        let r = tracker.step(&frames[i % frames.len()])?;
-        if i == warmup {
-            warm = memory_now(tracker);
-        }
-        if i > warmup {
-            timed.push(r.times);
-            flops += sam2_nn::kernels::flop_count() - before;
+        for ((label, tracker), run) in trackers.iter_mut().zip(&mut runs) {
+            let before = sam2_nn::kernels::flop_count();
+            let r = tracker
+                .step(&frames[i % frames.len()])
+                .with_context(|| format!("frame {i} ({label})"))?;
+            if i == warmup {
+                run.warm = memory_now(tracker);
+            }
+            if i > warmup {
+                run.steps.push(r.times);
+                run.flops += sam2_nn::kernels::flop_count() - before;
+            }
         }
         bar.inc(1);
     }
     bar.finish_and_clear();
-    Ok(Timed {
-        steps: timed,
-        flops,
-        warm,
-        end: memory_now(tracker),
-    })
+    for ((_, tracker), run) in trackers.iter().zip(&mut runs) {
+        run.end = memory_now(tracker);
+    }
+    Ok(runs)
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -112,21 +123,21 @@ pub fn run(args: Args) -> Result<()> {
     }
     anyhow::ensure!(!frames.is_empty(), "{}: no frames", path.display());
     let model = args.tracker.load_model()?;
-    let mut tracker = args.tracker.build(&model, None)?;
+    let mut trackers = vec![(method.method.name(), args.tracker.build(&model, None)?)];
+    let baseline = method.method != samosa_tracker::Method::Sam21 && !args.no_baseline;
+    if baseline {
+        let sam21 = samosa_tracker::MethodConfig::for_method(samosa_tracker::Method::Sam21);
+        trackers.push(("sam2.1", args.tracker.build_method(&model, None, &sam21)?));
+    }
+    let mut runs = time_runs(&mut trackers, &frames, &prompt, args.warmup, args.steps)
+        .with_context(|| path.display().to_string())?
+        .into_iter();
     let Timed {
         steps: timed,
         flops,
         warm,
         end,
-    } = time_run(
-        &mut tracker,
-        &frames,
-        &prompt,
-        args.warmup,
-        args.steps,
-        method.method.name(),
-    )
-    .with_context(|| path.display().to_string())?;
+    } = runs.next().expect("one run per tracker");
     let part = |f: fn(&StepTimes) -> f64| median(timed.iter().map(f).collect());
     let total = part(|t| t.total());
     outln!(
@@ -171,28 +182,44 @@ pub fn run(args: Args) -> Result<()> {
         args.warmup + args.steps,
         end
     );
-    if method.method != samosa_tracker::Method::Sam21 && !args.no_baseline {
-        let sam21 = samosa_tracker::MethodConfig::for_method(samosa_tracker::Method::Sam21);
-        let mut baseline = args.tracker.build_method(&model, None, &sam21)?;
-        let base = time_run(
-            &mut baseline,
-            &frames,
-            &prompt,
-            args.warmup,
-            args.steps,
-            "sam2.1",
-        )?;
-        let base_total = median(base.steps.iter().map(|t| t.total()).collect());
+    if let Some(base) = runs.next() {
+        // the medians of the per-frame differences: each pair ran back to back
+        let delta = |f: fn(&StepTimes) -> f64| {
+            median(
+                timed
+                    .iter()
+                    .zip(&base.steps)
+                    .map(|(m, b)| f(m) - f(b))
+                    .collect(),
+            )
+        };
+        let base_part = |f: fn(&StepTimes) -> f64| median(base.steps.iter().map(f).collect());
         outln!(
-            "ΔLatency over sam2.1 on the same frames and model: {:+.1} ms per frame \
-             ({} {:.1} ms, sam2.1 {:.1} ms)",
-            1e3 * (total - base_total),
-            method.method.name(),
-            1e3 * total,
-            1e3 * base_total
+            "\n{} and sam2.1 in turn frame by frame (same frames, model, precision); medians:",
+            method.method.name()
+        );
+        outln!(
+            "| part | {} ms | sam2.1 ms | difference ms |\n|---|---:|---:|---:|",
+            method.method.name()
+        );
+        for (name, f) in rows
+            .into_iter()
+            .chain([("whole step", StepTimes::total as _)])
+        {
+            outln!(
+                "| {name} | {:.1} | {:.1} | {:+.1} |",
+                1e3 * part(f),
+                1e3 * base_part(f),
+                1e3 * delta(f)
+            );
+        }
+        outln!(
+            "ΔLatency over sam2.1: {:+.1} ms per frame",
+            1e3 * delta(StepTimes::total)
         );
     }
-    module_table(&model, &tracker, &frames[0], args.module_repeats as usize)?;
+    let tracker = &trackers[0].1;
+    module_table(&model, tracker, &frames[0], args.module_repeats as usize)?;
     Ok(())
 }
 
