@@ -40,7 +40,8 @@ pub struct MethodArgs {
     pub method: Option<MethodArg>,
     /// A configuration preset: sam2.1, samurai, samosa (the paper), samosa_a
     /// (published code: LaSOT_ext, OTB, TrackingNet, Anti-UAV410), samosa_b
-    /// (published code: Anti-UAV300/600, DUT Anti-UAV).
+    /// (published code: Anti-UAV300/600, DUT Anti-UAV), dam4sam (SAM2.1++ as
+    /// published).
     #[arg(long)]
     pub preset: Option<String>,
     /// A TOML file merged over the preset (`samosa config` prints every key).
