@@ -90,6 +90,60 @@ fn segment_takes_seeded_weights() {
     assert!(!ok && err.contains("--variant asks for tiny"), "{err}");
 }
 
+/// `bench --method M` times M and SAM 2.1 in turn and reports the difference
+/// per part, the paper's ΔLatency; `--no-baseline` times M alone.
+#[test]
+fn bench_reports_latency_over_sam21() {
+    let bench = |extra: &[&str]| {
+        let mut args = vec![
+            "bench",
+            "--checkpoint",
+            "seeded:edgetam",
+            "--frames",
+            DEMO,
+            "--init-box",
+            "75,67,73,135",
+            "--warmup",
+            "1",
+            "--steps",
+            "2",
+            "--module-repeats",
+            "1",
+        ];
+        args.extend_from_slice(extra);
+        let out = Command::new(env!("CARGO_BIN_EXE_samosa"))
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(out.status.success(), "{err}");
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let text = bench(&["--method", "dam4sam"]);
+    assert!(
+        text.contains("| part | dam4sam ms | sam2.1 ms | difference ms |"),
+        "{text}"
+    );
+    let policy = text
+        .lines()
+        .filter(|l| l.starts_with("| policy (boxes, mask choice) |"))
+        .nth(1)
+        .unwrap_or_else(|| panic!("no policy row in the comparison: {text}"));
+    let cells: Vec<&str> = policy.split('|').map(str::trim).collect();
+    for cell in &cells[2..5] {
+        cell.parse::<f64>()
+            .unwrap_or_else(|e| panic!("{cell:?} in {policy:?}: {e}"));
+    }
+    assert!(cells[4].starts_with(['+', '-']), "{policy}");
+    assert!(text.contains("ΔLatency over sam2.1: "), "{text}");
+    let alone = bench(&["--method", "samurai", "--no-baseline"]);
+    assert!(alone.contains("whole step"), "{alone}");
+    assert!(!alone.contains("ΔLatency"), "{alone}");
+    // SAM 2.1 is its own baseline
+    let sam21 = bench(&["--method", "sam2.1"]);
+    assert!(!sam21.contains("ΔLatency"), "{sam21}");
+}
+
 #[test]
 fn bad_boxes_points_and_images_are_named() {
     let args = |bx: &str, img: &str| -> (bool, String) {
