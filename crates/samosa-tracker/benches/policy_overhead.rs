@@ -1,8 +1,8 @@
-//! What SAMOSA's decisions cost per frame on top of SAM 2.1's, at tiny/1024² on
-//! CPU: the policy work in isolation (motion predictor, EDRM's pooling and
-//! tests, TAMB's walk; real-size masks and features) and, on the same real
-//! Crossing frames in the same binary, the whole track step of `sam2.1` and of
-//! `samosa` (seeded weights).
+//! What the methods' decisions cost per frame on top of SAM 2.1's, at
+//! tiny/1024² on CPU: the policy work in isolation (motion predictor, EDRM's
+//! pooling and tests, TAMB's walk, DAM4SAM's admission test; real-size masks
+//! and features) and, on the same real Crossing frames in the same binary, the
+//! whole track step of `sam2.1` and of `samosa` (seeded weights).
 //!
 //! `cargo bench -p samosa-tracker --bench policy_overhead`
 //! (`OVERHEAD_BENCH_FRAMES`, default 10 tracked frames per method; 0 skips the
@@ -14,7 +14,8 @@ use sam2_testkit::{seeded_var_builder, test_data_dir};
 use samosa_geometry::BBox;
 use samosa_tracker::{mask_policy, memory_policy};
 use samosa_tracker::{
-    CandidateView, FrameRecord, MemoryBank, MethodConfig, Sam21, Tracker, TrackerConfig,
+    Admission, CandidateView, FrameOutcome, FrameRecord, MemoryBank, MethodConfig, Sam21, Tracker,
+    TrackerConfig,
 };
 use std::time::Instant;
 
@@ -143,6 +144,53 @@ fn policy_work() {
     }
 }
 
+/// DAM4SAM's admission test at 1280×720: the IoU, size and spacing gates on
+/// every frame, and on the frames that pass them the distractor search (each
+/// alternative candidate at frame size, outside the chosen mask, its largest
+/// 8-connected part, VOT boxes and overlap).
+fn dam4sam_admission() {
+    let cfg = MethodConfig::preset("dam4sam").unwrap();
+    let mut policy = memory_policy(&cfg, Sam21::new(7, 16, None));
+    let iou = [0.9f32, 0.8, 0.3];
+    let (masks, _) = candidates(10);
+    let chosen = masks
+        .narrow(1, 0, 1)
+        .unwrap()
+        .squeeze(1)
+        .unwrap()
+        .squeeze(0)
+        .unwrap();
+    let mask = sam2::logits_to_frame_mask(&chosen, 1280, 720, 0).unwrap();
+    let (mut searched, mut gated) = (Vec::new(), Vec::new());
+    for t in 1..300 {
+        let frame = FrameOutcome {
+            frame_idx: t,
+            multimask: true,
+            iou: &iou,
+            chosen: 0,
+            low_res: &masks,
+            mask: &mask,
+        };
+        let start = Instant::now();
+        let admission = policy.admit(&frame).unwrap();
+        let took = start.elapsed().as_secs_f64();
+        // the distractor lies apart from the target: every frame that passes
+        // the gates is admitted
+        match admission {
+            Admission::Conditioning => searched.push(took),
+            Admission::Recent => gated.push(took),
+        }
+    }
+    println!(
+        "  dam4sam admission at 1280×720: {} frames searched for a distractor, median {:.3} ms; \
+         {} stopped at the gates, median {:.4} ms",
+        searched.len(),
+        1e3 * median(searched.clone()),
+        gated.len(),
+        1e3 * median(gated.clone())
+    );
+}
+
 fn whole_steps(frames: usize) {
     let dev = Device::Cpu;
     let model = Sam2VideoModel::new(
@@ -195,6 +243,7 @@ fn whole_steps(frames: usize) {
 
 fn main() {
     policy_work();
+    dam4sam_admission();
     let frames: usize = std::env::var("OVERHEAD_BENCH_FRAMES")
         .ok()
         .and_then(|v| v.parse().ok())
